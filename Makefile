@@ -1,0 +1,43 @@
+# petgran — make setup, then make test.  See README.md.
+SHELL := /bin/bash
+VENV  := .venv
+PY    := $(VENV)/bin/python
+MPIEXEC := OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 OMPI_MCA_rmaps_base_oversubscribe=1 mpiexec
+DEBIAN_PACKAGES := python3-petsc4py python3-mpi4py python3-h5py python3-venv python3-matplotlib petsc-dev
+SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+OUT ?= out
+
+.PHONY: setup test test-serial test-mpi case-poiseuille convergence bench-table2 bench-fig15 clean
+
+setup: $(VENV)/.installed
+
+# Debian packages (PETSc 3.18 with hypre, MUMPS, CHOLMOD; petsc4py, mpi4py, h5py for /usr/bin/python3).
+$(VENV)/.debian:
+	@missing=$$(for p in $(DEBIAN_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || echo $$p; done); \
+	if [ -n "$$missing" ]; then \
+	  $(SUDO) apt-get update -qq && DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq $$missing; \
+	fi
+	/usr/bin/python3 -m venv --system-site-packages $(VENV)
+	touch $@
+
+$(VENV)/.installed: $(VENV)/.debian pyproject.toml constraints.txt
+	$(PY) -m pip install -q -c constraints.txt -e '.[test,bench]'
+	$(PY) -c "import petgran.algebra, skfem, meshio, h5py; print('petgran set up with PETSc', petgran.algebra.petsc_version())"
+	touch $@
+
+test: test-serial test-mpi
+
+test-serial: setup
+	$(PY) -m pytest -q -m "not mpi"
+
+test-mpi: setup
+	$(MPIEXEC) -n 2 $(PY) -m pytest -q -m mpi -p no:cacheprovider
+
+case-poiseuille: setup
+	$(VENV)/bin/petgran run cases/poiseuille.toml --out $(OUT)/poiseuille
+
+convergence: setup
+	$(PY) scripts/convergence.py --out bench
+
+clean:
+	rm -rf $(OUT) .pytest_cache

@@ -1,0 +1,113 @@
+"""PETSc objects from the discretisation: distributed AIJ matrices and vectors.
+
+Parallel model: the mesh and the scipy matrices are replicated on every rank
+(2D meshes of millions of cells fit); velocity nodes and constraint points
+are renumbered along the longest extent of the domain so that each rank owns
+a contiguous slab, and each rank inserts only the rows it owns.
+"""
+from dataclasses import dataclass
+
+import numpy as np
+from petsc4py import PETSc
+
+
+def petsc_version():
+    return ".".join(map(str, PETSc.Sys.getVersion()))
+
+
+def _slab_order(coords):
+    """Permutation (new -> old) sorting points along the longest extent."""
+    extent = coords.max(axis=0) - coords.min(axis=0)
+    axes = np.argsort(extent)            # lexsort: last key is primary
+    return np.lexsort(tuple(coords[:, a] for a in axes))
+
+
+def _ownership(n, comm):
+    """Contiguous split of n items over the ranks of comm: (start, end)."""
+    size, rank = comm.getSize(), comm.getRank()
+    counts = np.full(size, n // size)
+    counts[: n % size] += 1
+    start = int(counts[:rank].sum())
+    return start, start + int(counts[rank])
+
+
+@dataclass
+class Layout:
+    """Numbering of velocity dofs and constraint points across ranks."""
+    comm: PETSc.Comm
+    dim: int
+    stress_size: int
+    dof_order: np.ndarray      # new -> old velocity dof
+    point_order: np.ndarray    # new -> old constraint point
+    nodes: tuple               # owned range of velocity nodes
+    points: tuple              # owned range of constraint points
+
+    @classmethod
+    def build(cls, node_coords, point_coords, stress_size, comm=None):
+        comm = comm or PETSc.COMM_WORLD
+        d = node_coords.shape[1]
+        node_order = _slab_order(node_coords)
+        dof_order = (d * node_order[:, None] + np.arange(d)).ravel()
+        return cls(comm=comm, dim=d, stress_size=stress_size, dof_order=dof_order,
+                   point_order=_slab_order(point_coords),
+                   nodes=_ownership(len(node_coords), comm),
+                   points=_ownership(len(point_coords), comm))
+
+    @property
+    def dof_range(self):
+        return self.dim * self.nodes[0], self.dim * self.nodes[1]
+
+    @property
+    def stress_range(self):
+        return self.stress_size * self.points[0], self.stress_size * self.points[1]
+
+    def stress_order(self):
+        s = self.stress_size
+        return (s * self.point_order[:, None] + np.arange(s)).ravel()
+
+    def _sizes(self, kind):
+        start, end = self.dof_range if kind == "velocity" else self.stress_range
+        n = len(self.dof_order) if kind == "velocity" else self.stress_size * len(self.point_order)
+        return (end - start, n), (start, end)
+
+    def _order(self, kind):
+        return self.dof_order if kind == "velocity" else self.stress_order()
+
+    def matrix(self, csr, rows, cols):
+        """Distributed AIJ from a replicated scipy CSR matrix; ``rows`` and
+        ``cols`` are "velocity" or "stress"."""
+        (nloc_r, n_r), (r0, r1) = self._sizes(rows)
+        (nloc_c, n_c), _ = self._sizes(cols)
+        local = csr[self._order(rows)[r0:r1]][:, self._order(cols)].tocsr()
+        local.sort_indices()
+        mat = PETSc.Mat().createAIJ(size=((nloc_r, n_r), (nloc_c, n_c)),
+                                    csr=(local.indptr.astype(PETSc.IntType),
+                                         local.indices.astype(PETSc.IntType),
+                                         local.data),
+                                    comm=self.comm)
+        if rows == cols == "velocity":
+            mat.setBlockSize(self.dim)
+        mat.assemble()
+        return mat
+
+    def vector(self, values, kind):
+        """Distributed Vec holding the owned part of a replicated array."""
+        (nloc, n), (start, end) = self._sizes(kind)
+        vec = PETSc.Vec().createMPI((nloc, n), comm=self.comm)
+        vec.setBlockSize(self.dim if kind == "velocity" else self.stress_size)
+        vec.array[:] = np.asarray(values)[self._order(kind)[start:end]]
+        return vec
+
+    def gather(self, vec, kind):
+        """The whole vector in the original (scikit-fem) numbering, on every rank."""
+        scatter, full = PETSc.Scatter.toAll(vec)
+        scatter.scatter(vec, full, addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
+        out = np.empty(full.getSize())
+        out[self._order(kind)] = full.array
+        scatter.destroy(), full.destroy()
+        return out
+
+    def local_points(self, values):
+        """Owned rows of a replicated per-point array (weights, μ, ...)."""
+        start, end = self.points
+        return np.asarray(values)[self.point_order[start:end]]

@@ -1,0 +1,138 @@
+"""Case files: a scene as data (TOML), validated where values enter.
+
+A case has the tables ``[mesh]`` (``kind`` + generator parameters),
+``[discretisation]`` (``element``), ``[rheology]`` (``mu``, ``bi``, ``re``,
+``bulk``), ``[forcing]`` (``gravity``), ``[boundary.NAME]`` (``ux``, ``uy``:
+Dirichlet components; ``traction``, ``pressure``: surface forces; a mesh
+boundary not listed is traction-free), ``[reference]`` (``kind``: a closed
+form to measure errors against) and ``[solver]`` (``options``: raw PETSc
+options, overridden by the command line).  ``--set table.key=value``
+overrides a value (TOML syntax for the value).
+"""
+import copy
+import inspect
+import tomllib
+
+from . import mesh as meshes
+from .discretisation import ELEMENT_PAIRS
+from .errors import InputError
+
+SCHEMA = {
+    "title": None,
+    "mesh": None,            # keys depend on the mesh kind
+    "discretisation": {"element"},
+    "rheology": {"mu", "bi", "re", "bulk"},
+    "forcing": {"gravity"},
+    "boundary": None,        # one table per boundary name
+    "reference": {"kind"},
+    "solver": {"options"},
+}
+BOUNDARY_KEYS = {"ux", "uy", "traction", "pressure"}
+DEFAULTS = {
+    "discretisation": {"element": "P2-P1d"},
+    "rheology": {"mu": 0.0, "bi": 0.0, "re": 1.0, "bulk": 1.0},
+    "forcing": {"gravity": [0.0, -1.0]},
+    "boundary": {},
+    "solver": {"options": ""},
+}
+
+
+def _check_keys(table, allowed, where):
+    for key in table:
+        if key not in allowed:
+            raise InputError(f"unknown key {where}{key!r}; known keys: {', '.join(sorted(allowed))}")
+
+
+def _mesh_keys(kind):
+    if kind not in meshes.GENERATORS:
+        raise InputError(f"unknown mesh kind {kind!r}; known kinds: {', '.join(sorted(meshes.GENERATORS))}")
+    return {"kind"} | set(inspect.signature(meshes.GENERATORS[kind]).parameters)
+
+
+def _number(table, key, where):
+    value = table[key]
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise InputError(f"{where}{key} must be a number, got {value!r}")
+    return float(value)
+
+
+def validate(case):
+    """Check every key and value; returns the case with defaults filled in."""
+    _check_keys(case, SCHEMA, "")
+    full = copy.deepcopy(DEFAULTS)
+    for table, values in case.items():
+        if isinstance(full.get(table), dict) and isinstance(values, dict):
+            full[table].update(values)
+        else:
+            full[table] = values
+    if "mesh" not in full:
+        raise InputError("the case has no [mesh] table")
+    _check_keys(full["mesh"], _mesh_keys(full["mesh"].get("kind")), "mesh.")
+    for table in ("discretisation", "rheology", "forcing", "reference", "solver"):
+        if table in full:
+            if not isinstance(full[table], dict):
+                raise InputError(f"{table} must be a table")
+            _check_keys(full[table], SCHEMA[table], f"{table}.")
+    element = full["discretisation"]["element"]
+    if element not in ELEMENT_PAIRS:
+        raise InputError(f"unknown element pair {element!r}; known pairs: {', '.join(ELEMENT_PAIRS)}")
+    rheo = full["rheology"]
+    for key in rheo:
+        rheo[key] = _number(rheo, key, "rheology.")
+    if rheo["mu"] < 0:
+        raise InputError(f"friction coefficient rheology.mu must be non-negative, got {rheo['mu']}")
+    if rheo["bi"] < 0:
+        raise InputError(f"Bingham number rheology.bi must be non-negative, got {rheo['bi']}")
+    if not rheo["re"] > 0:
+        raise InputError(f"Reynolds number rheology.re must be positive, got {rheo['re']}")
+    if rheo["bulk"] < 0:
+        raise InputError(f"bulk parameter rheology.bulk must be non-negative, got {rheo['bulk']}")
+    for name, bc in full["boundary"].items():
+        if not isinstance(bc, dict):
+            raise InputError(f"boundary.{name} must be a table")
+        _check_keys(bc, BOUNDARY_KEYS, f"boundary.{name}.")
+        for key in ("ux", "uy", "pressure"):
+            if key in bc:
+                bc[key] = _number(bc, key, f"boundary.{name}.")
+    if not isinstance(full["solver"]["options"], str):
+        raise InputError("solver.options must be a string of PETSc options")
+    return full
+
+
+def _parse_value(text):
+    try:
+        return tomllib.loads(f"value = {text}")["value"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def apply_override(case, assignment):
+    """``table.key=value`` (TOML value syntax; bare words are strings)."""
+    if "=" not in assignment:
+        raise InputError(f"--set expects table.key=value, got {assignment!r}")
+    path, text = assignment.split("=", 1)
+    keys = path.strip().split(".")
+    if len(keys) < 2 or keys[0] not in SCHEMA:
+        raise InputError(f"unknown key {path!r} in --set; tables: {', '.join(k for k in SCHEMA if k != 'title')}")
+    node = case
+    for key in keys[:-1]:
+        node = node.setdefault(key, {})
+        if not isinstance(node, dict):
+            raise InputError(f"--set {path}: {key} is not a table")
+    node[keys[-1]] = _parse_value(text.strip())
+
+
+def load(path, overrides=()):
+    """Read, override and validate a case file."""
+    try:
+        with open(path, "rb") as handle:
+            case = tomllib.load(handle)
+    except FileNotFoundError:
+        raise InputError(f"case file {path!r} not found") from None
+    except IsADirectoryError:
+        raise InputError(f"case file {path!r} is a directory") from None
+    except tomllib.TOMLDecodeError as err:
+        raise InputError(f"case file {path!r} is not valid TOML: {err}") from None
+    for assignment in overrides:
+        apply_override(case, assignment)
+    return validate(case)

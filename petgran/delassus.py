@@ -1,0 +1,78 @@
+"""The velocity solve A⁻¹ and the Delassus operator W = H A⁻¹ Hᵀ (eq. 36).
+
+W is dense and never assembled: it is a PETSc MatShell whose ``mult`` does
+one transposed product, one KSP solve and one product.  The KSP has the
+options prefix ``petgran_A_``: CG with hypre BoomerAMG by default, any
+KSP/PC from the command line (``-petgran_A_pc_type cholesky``).
+"""
+from petsc4py import PETSc
+
+from . import options
+from .errors import ConvergenceError
+
+PREFIX = "petgran_A_"
+DEFAULT_RTOL = 1e-10
+
+
+def velocity_solver(A):
+    """KSP for A u = f, configured from code defaults then the command line."""
+    ksp = PETSc.KSP().create(comm=A.getComm())
+    ksp.setOperators(A)
+    ksp.setOptionsPrefix(PREFIX)
+    # Default: a Cholesky factorisation made once and reused by every
+    # Delassus product (measured 7x faster than CG + BoomerAMG on the
+    # Poiseuille case, see README); CG + AMG is -petgran_A_ksp_type cg
+    # -petgran_A_pc_type hypre.
+    ksp.setType(PETSc.KSP.Type.PREONLY)
+    ksp.getPC().setType(PETSc.PC.Type.CHOLESKY)
+    ksp.setTolerances(rtol=DEFAULT_RTOL)
+    # BoomerAMG settings measured on vector P2 (DESIGN.md: half the iterations)
+    for name, value in (("pc_hypre_boomeramg_strong_threshold", "0.5"),
+                        ("pc_hypre_boomeramg_coarsen_type", "HMIS"),
+                        ("pc_hypre_boomeramg_interp_type", "ext+i"),
+                        ("pc_hypre_boomeramg_nodal_coarsen", "1"),
+                        ("pc_factor_mat_solver_type", "mumps" if A.getComm().getSize() > 1 else "cholmod")):
+        options.set_default(PREFIX + name, value)
+    ksp.setFromOptions()
+    ksp.setUp()
+    return ksp
+
+
+def solve(ksp, rhs, sol):
+    """ksp.solve with its converged reason checked."""
+    ksp.solve(rhs, sol)
+    reason = ksp.getConvergedReason()
+    if reason < 0:
+        name = options.reason_name(PETSc.KSP.ConvergedReason, reason)
+        raise ConvergenceError(f"velocity solve (-{PREFIX}) diverged: {name} after "
+                               f"{ksp.getIterationNumber()} iterations")
+    return ksp.getIterationNumber()
+
+
+class Delassus:
+    """MatShell context: y = H A⁻¹ Hᵀ x, counting products and KSP iterations."""
+
+    def __init__(self, H, ksp):
+        self.H, self.ksp = H, ksp
+        self.rhs, self.velocity = ksp.getOperators()[0].createVecs()
+        self.products = 0
+        self.ksp_iterations = 0
+
+    def mult(self, mat, x, y):
+        self.H.multTranspose(x, self.rhs)
+        self.ksp_iterations += solve(self.ksp, self.rhs, self.velocity)
+        self.H.mult(self.velocity, y)
+        self.products += 1
+
+    def view(self, mat, viewer):
+        viewer.printfASCII(f"Delassus operator H A^-1 H^T ({self.products} products so far), velocity KSP:\n")
+        self.ksp.view(viewer)
+
+
+def delassus_operator(H, ksp):
+    """W as a PETSc MatShell with a :class:`Delassus` context."""
+    context = Delassus(H, ksp)
+    rows = H.getSizes()[0]
+    W = PETSc.Mat().createPython((rows, rows), context=context, comm=H.getComm())
+    W.setUp()
+    return W, context

@@ -1,0 +1,80 @@
+"""Cadoux's fixed point (Alg. 1) on the dual problem (36).
+
+Loop: γ = Wλ + w; stop if ‖f_AC(λ, γ)‖∞ < tol; s = μ‖γ_T‖; λ ← argmin of
+the SOCQP (37/43) at s (TAO inner solver, warm-started from the previous λ,
+with the adaptive inner tolerance of So-bogus: 0.1·max(tol, min(r, 1))).
+
+Options (prefix ``petgran_``): ``-petgran_tol``, ``-petgran_max_it``,
+``-petgran_monitor``.  A loop that ends above its tolerance raises
+:class:`ConvergenceError` saying how far it got.
+"""
+import time
+from dataclasses import dataclass, field
+
+from petsc4py import PETSc
+
+from . import options
+from .errors import ConvergenceError
+from .inner import Reason
+
+PREFIX = "petgran_"
+INNER_TOLERANCE_FACTOR = 0.1
+DEFAULT_TOL = 1e-6
+DEFAULT_MAX_IT = 200
+DEFAULT_INNER_MAX_IT = 2000
+
+
+@dataclass
+class FixedPointStats:
+    iterations: int = 0
+    inner_iterations: int = 0
+    residual: float = float("nan")
+    history: list = field(default_factory=list)   # (outer it, wall time, AC residual)
+    converged: bool = False
+
+
+def solve_dual(W, w, lam, law, tao, context):
+    """Solve (36) for λ in place (initial guess on entry).  Returns the
+    stats and the final γ (a new Vec)."""
+    tol = options.get_real(PREFIX, "tol", DEFAULT_TOL,
+                           "tolerance on the Alart-Curnier residual (stress units, max over points)")
+    max_it = options.get_int(PREFIX, "max_it", DEFAULT_MAX_IT, "maximum fixed-point iterations")
+    monitor = options.get_bool(PREFIX, "monitor", False, "print the fixed-point residual")
+    options.set_default("petgran_inner_tao_max_it", str(DEFAULT_INNER_MAX_IT))
+    tao.setSolution(lam)
+    tao.setFromOptions()
+    tao.setUp()
+
+    Wlam, gamma = lam.duplicate(), lam.duplicate()
+    if lam.norm() > 0:
+        W.mult(lam, Wlam)
+    else:
+        Wlam.set(0.0)
+    stats, start = FixedPointStats(), time.perf_counter()
+    inner_reason = None
+    for it in range(max_it + 1):
+        gamma.waxpy(1.0, Wlam, w)
+        residual = law.alart_curnier(lam, gamma)
+        stats.iterations, stats.residual = it, residual
+        stats.history.append((it, time.perf_counter() - start, residual))
+        if monitor:
+            PETSc.Sys.Print(f"  {it:3d} petgran fixed point: Alart-Curnier residual {residual:.6e}")
+        if residual < tol:
+            stats.converged = True
+            break
+        if it == max_it:
+            break
+        context.prepare(w, Wlam, law.shift(gamma))
+        inner_tol = INNER_TOLERANCE_FACTOR * max(tol, min(residual, 1.0))
+        tao.setTolerances(gatol=inner_tol)
+        tao.solve()
+        stats.inner_iterations += tao.getIterationNumber()
+        inner_reason = tao.getConvergedReason()
+    if not stats.converged:
+        last = options.reason_name(Reason, inner_reason) if inner_reason is not None else "none"
+        raise ConvergenceError(
+            f"fixed point did not converge: Alart-Curnier residual {stats.residual:.3e} > tolerance "
+            f"{tol:.1e} after {stats.iterations} iterations (last inner solve: {last}); "
+            f"raise -petgran_max_it or -petgran_inner_tao_max_it, or try another -petgran_inner_method")
+    Wlam.destroy()
+    return stats, gamma

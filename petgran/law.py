@@ -1,0 +1,74 @@
+"""The Drucker–Prager law at the constraint points a rank owns.
+
+The seam between rheology and solvers (as in So-bogus): a solver only sees
+an operator W and this law, which projects, shifts and measures residuals
+on the owned blocks of PETSc vectors, reducing over ranks.
+
+γ at point q is the *weighted* strain rate 2 w_q χ⁻¹(D(u)(x_q)) (H's rows);
+residuals use ξ_q = η_r / (2 w_q), so that ξ_q γ_q = η_r D(u)(x_q) is a
+stress (η_r = 2/Re, the viscous stress of a unit strain rate) and every
+residual below is in the stress units of the problem.
+"""
+import numpy as np
+from mpi4py import MPI
+
+from . import rheology
+
+
+class Law:
+    def __init__(self, mu, bi, weights, stress_scale, comm):
+        """mu, bi: friction and Bingham number per owned point (arrays or
+        floats); weights: w_q of the owned points; stress_scale: η_r."""
+        self.n = len(weights)
+        self.mu = np.broadcast_to(np.asarray(mu, dtype=float), (self.n,)).copy()
+        self.bi = np.broadcast_to(np.asarray(bi, dtype=float), (self.n,)).copy()
+        if (self.mu < 0).any() or (self.bi < 0).any():
+            raise ValueError("friction coefficient and Bingham number must be non-negative")
+        self.xi = stress_scale / (2.0 * np.asarray(weights, dtype=float))
+        self.comm = comm.tompi4py() if hasattr(comm, "tompi4py") else comm
+
+    def _blocks(self, vec_or_array):
+        array = vec_or_array.array if hasattr(vec_or_array, "array") else vec_or_array
+        return array.reshape(self.n, -1)
+
+    def project(self, x):
+        """In place: x ← Π_K(x) on every owned point (eq. 16)."""
+        blocks = self._blocks(x)
+        blocks[:] = rheology.project_cone(blocks, self.mu, self.bi)
+
+    def shift(self, gamma):
+        """(s; 0) with s = μ‖γ_T‖ (Alg. 1), as an array of owned blocks."""
+        blocks = self._blocks(gamma)
+        out = np.zeros_like(blocks)
+        out[:, 0] = self.mu * np.linalg.norm(blocks[:, 1:], axis=1)
+        return out
+
+    def global_max(self, local):
+        value = float(local.max()) if len(local) else 0.0
+        return self.comm.allreduce(value, op=MPI.MAX)
+
+    def inner_residual(self, lam, gradient):
+        """max_q ‖Π_K(λ_q − ξ_q g_q) − λ_q‖: zero at the SOCQP optimum (37/43)."""
+        lb, gb = self._blocks(lam), self._blocks(gradient)
+        step = rheology.project_cone(lb - self.xi[:, None] * gb, self.mu, self.bi) - lb
+        return self.global_max(np.linalg.norm(step, axis=1))
+
+    def alart_curnier(self, lam, gamma):
+        """max_q ‖f_AC(λ_q, γ_q)‖ (Def. 2), the outer stopping criterion."""
+        f = rheology.f_ac(self._blocks(lam), self._blocks(gamma), self.mu, self.bi,
+                          xi_n=self.xi, xi_t=self.xi)
+        return self.global_max(np.linalg.norm(f, axis=1))
+
+    def de_saxce(self, lam, gamma):
+        """max_q ‖f_DS(λ_q, γ_q)‖ (Def. 3)."""
+        f = rheology.f_ds(self._blocks(lam), self._blocks(gamma), self.mu, self.bi, xi=self.xi)
+        return self.global_max(np.linalg.norm(f, axis=1))
+
+    def fischer_burmeister(self, lam, gamma):
+        """max_q ‖φ_FB(λ_q, γ_q)‖ (§6.4); None where it is not defined
+        (Bi > 0 or μ = 0 somewhere)."""
+        defined = self.comm.allreduce(bool((self.bi == 0).all() and (self.mu > 0).all()), op=MPI.LAND)
+        if not defined:
+            return None
+        f = rheology.fischer_burmeister(self._blocks(lam), self._blocks(gamma), self.mu, xi=self.xi)
+        return self.global_max(np.linalg.norm(f, axis=1))

@@ -1,0 +1,57 @@
+"""petgran's own PETSc options: read with a default, listed by ``-help``.
+
+PETSc lists the options of its objects under -help; petsc4py offers no way
+to add ours to that listing, so each option read here prints its own line
+in PETSc's format when -help is given.
+"""
+from petsc4py import PETSc
+
+from .errors import InputError
+
+_listed = set()
+
+
+def _announce(full, default, text, choices=None):
+    if full in _listed or not PETSc.Options().hasName("help"):
+        return
+    _listed.add(full)
+    extra = f" (choose one of {', '.join(choices)})" if choices else ""
+    PETSc.Sys.Print(f"  -{full} <{default}>: {text}{extra} (petgran)")
+
+
+def get_real(prefix, name, default, text):
+    _announce(prefix + name, default, text)
+    return PETSc.Options(prefix).getReal(name, default)
+
+
+def get_int(prefix, name, default, text):
+    _announce(prefix + name, default, text)
+    return PETSc.Options(prefix).getInt(name, default)
+
+
+def get_bool(prefix, name, default, text):
+    _announce(prefix + name, default, text)
+    return PETSc.Options(prefix).getBool(name, default)
+
+
+def get_choice(prefix, name, default, choices, text):
+    _announce(prefix + name, default, text, choices)
+    value = PETSc.Options(prefix).getString(name, default)
+    if value not in choices:
+        raise InputError(f"option -{prefix}{name} must be one of {', '.join(choices)}, got {value!r}")
+    return value
+
+
+def set_default(full_name, value):
+    """Put ``-full_name value`` in the options database unless the user did."""
+    options = PETSc.Options()
+    if not options.hasName(full_name):
+        options.setValue(full_name, value)
+
+
+def reason_name(enum, value):
+    """Name of a PETSc converged/diverged reason code."""
+    for key in dir(enum):
+        if not key.startswith("_") and getattr(enum, key) == value:
+            return key
+    return str(value)
