@@ -11,11 +11,13 @@ overrides a value (TOML syntax for the value).
 """
 import copy
 import inspect
+import math
 import tomllib
 
 from . import mesh as meshes
 from .discretisation import ELEMENT_PAIRS
 from .errors import InputError
+from .reference import REFERENCES
 
 SCHEMA = {
     "title": None,
@@ -40,7 +42,7 @@ DEFAULTS = {
 def _check_keys(table, allowed, where):
     for key in table:
         if key not in allowed:
-            raise InputError(f"unknown key {where}{key!r}; known keys: {', '.join(sorted(allowed))}")
+            raise InputError(f"unknown key {where + key!r}; known keys: {', '.join(sorted(allowed))}")
 
 
 def _mesh_keys(kind):
@@ -51,8 +53,8 @@ def _mesh_keys(kind):
 
 def _number(table, key, where):
     value = table[key]
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise InputError(f"{where}{key} must be a number, got {value!r}")
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise InputError(f"{where}{key} must be a finite number, got {value!r}")
     return float(value)
 
 
@@ -67,6 +69,9 @@ def validate(case):
             full[table] = values
     if "mesh" not in full:
         raise InputError("the case has no [mesh] table")
+    for table in ("mesh", "boundary"):
+        if not isinstance(full[table], dict):
+            raise InputError(f"{table} must be a table, got {full[table]!r}")
     _check_keys(full["mesh"], _mesh_keys(full["mesh"].get("kind")), "mesh.")
     for table in ("discretisation", "rheology", "forcing", "reference", "solver"):
         if table in full:
@@ -87,6 +92,15 @@ def validate(case):
         raise InputError(f"Reynolds number rheology.re must be positive, got {rheo['re']}")
     if rheo["bulk"] < 0:
         raise InputError(f"bulk parameter rheology.bulk must be non-negative, got {rheo['bulk']}")
+    gravity = full["forcing"]["gravity"]
+    if (not isinstance(gravity, list) or len(gravity) != 2
+            or not all(isinstance(g, (int, float)) and not isinstance(g, bool) and math.isfinite(g)
+                       for g in gravity)):
+        raise InputError(f"forcing.gravity must be a list of 2 finite numbers, got {gravity!r}")
+    if "reference" in full:
+        kind = full["reference"].get("kind")
+        if kind not in REFERENCES:
+            raise InputError(f"unknown reference kind {kind!r}; known: {', '.join(REFERENCES)}")
     for name, bc in full["boundary"].items():
         if not isinstance(bc, dict):
             raise InputError(f"boundary.{name} must be a table")

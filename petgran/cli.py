@@ -91,7 +91,14 @@ def main(argv=None):
     except ConvergenceError as err:
         return _fail("not converged", err, 3)
     except PETSc.Error as err:
-        return _fail("PETSc error", f"{err} (see PETSc's message above)", 4)
+        return _fail("PETSc error", _petsc_message(err), 4)
+
+
+def _petsc_message(err):
+    """PETSc's own last message line and the error code, on one line."""
+    lines = [line.split("]", 1)[-1].strip() for line in str(err).splitlines() if line.strip()]
+    code = lines[0] if lines else "unknown error"
+    return f"{lines[-1]} ({code})" if len(lines) > 1 else code
 
 
 if __name__ == "__main__":

@@ -11,10 +11,13 @@ from petsc4py import PETSc
 
 from . import discretisation as fem
 from . import mesh as meshes
+from . import options
 from .algebra import Layout
 from .delassus import delassus_operator, solve, velocity_solver
+from .errors import InputError
 from .fixed_point import solve_dual
 from .inner import inner_solver
+from .interior_point import solve_primal
 from .law import Law
 
 
@@ -33,16 +36,56 @@ def _stress_scale(rheology):
     return 2.0 / rheology["re"]
 
 
+SOLVERS = ("projected_gradient", "interior_point")
+
+
 def solve_creeping(case, comm=None):
+    """Discretise and solve ``case``; the solver is ``-petgran_solver``:
+    ``projected_gradient`` (the dual fixed point with the TAO inner solver,
+    default) or ``interior_point`` (the primal Alg. 3 with Clarabel)."""
     comm = comm or PETSc.COMM_WORLD
     timings, start = {}, time.perf_counter()
     mesh = meshes.build(case["mesh"])
     rheo = case["rheology"]
     disc = fem.discretise(mesh, case["discretisation"]["element"], re=rheo["re"], bulk=rheo["bulk"],
                           gravity=case["forcing"]["gravity"], boundaries=case["boundary"])
-    A, H, l, k = fem.eliminate_dirichlet(disc)
+    system = fem.eliminate_dirichlet(disc)
     timings["assembly"] = time.perf_counter() - start
+    solver = options.get_choice("petgran_", "solver", SOLVERS[0], SOLVERS, "creeping-flow solver")
+    if solver == "interior_point":
+        if comm.getSize() > 1:
+            raise InputError("the interior-point baseline (Clarabel) runs on one rank only")
+        return _interior_point(disc, system, rheo, timings)
+    return _projected_gradient(disc, system, rheo, timings, comm)
 
+
+def _interior_point(disc, system, rheo, timings):
+    A, H, l, k = system
+    law = Law(rheo["mu"], rheo["bi"], disc.point_weights, _stress_scale(rheo), PETSc.COMM_SELF)
+    start = time.perf_counter()
+    stats, u, lam, gamma = solve_primal(A, H, l, k, law, rheo["mu"], rheo["bi"])
+    timings["setup"], timings["solve"] = 0.0, time.perf_counter() - start
+    statistics = _statistics(stats, law, lam.ravel(), gamma)
+    statistics.update(solver="interior_point", interior_point_iterations=stats.inner_iterations,
+                      delassus_products=0, ranks=1)
+    return CreepingSolution(disc=disc, velocity=u, stress=lam, strain=gamma.reshape(lam.shape),
+                            statistics=statistics, timings=timings)
+
+
+def _statistics(stats, law, lam, gamma):
+    return {
+        "converged": stats.converged,
+        "fixed_point_iterations": stats.iterations,
+        "inner_iterations": stats.inner_iterations,
+        "alart_curnier_residual": stats.residual,
+        "de_saxce_residual": law.de_saxce(lam, gamma),
+        "fischer_burmeister_residual": law.fischer_burmeister(lam, gamma),
+        "history": stats.history,
+    }
+
+
+def _projected_gradient(disc, system, rheo, timings, comm):
+    A, H, l, k = system
     start = time.perf_counter()
     d = disc.dim
     layout = Layout.build(disc.basis.doflocs[:, ::d].T, disc.point_coords, disc.stress_size, comm)
@@ -70,22 +113,11 @@ def solve_creeping(case, comm=None):
     ksp_its += solve(ksp, rhs, u)                 # u = A⁻¹(Hᵀλ + l)  (35a)
     timings["solve"] = time.perf_counter() - start
 
-    statistics = {
-        "converged": stats.converged,
-        "fixed_point_iterations": stats.iterations,
-        "inner_iterations": stats.inner_iterations,
-        "delassus_products": delassus.products,
-        "ksp_iterations": ksp_its + delassus.ksp_iterations,
-        "alart_curnier_residual": stats.residual,
-        "de_saxce_residual": law.de_saxce(lam, gamma),
-        "fischer_burmeister_residual": law.fischer_burmeister(lam, gamma),
-        "history": stats.history,
-        "inner_method": inner.method,
-        "inner_fold": inner.fold,
-        "ksp_type": ksp.getType(),
-        "pc_type": ksp.getPC().getType(),
-        "ranks": comm.getSize(),
-    }
+    statistics = _statistics(stats, law, lam, gamma)
+    statistics.update(solver="projected_gradient", inner_method=inner.method, inner_fold=inner.fold,
+                      delassus_products=delassus.products,
+                      ksp_iterations=ksp_its + delassus.ksp_iterations,
+                      ksp_type=ksp.getType(), pc_type=ksp.getPC().getType(), ranks=comm.getSize())
     s = disc.stress_size
     solution = CreepingSolution(disc=disc, velocity=layout.gather(u, "velocity"),
                                 stress=layout.gather(lam, "stress").reshape(-1, s),

@@ -30,9 +30,10 @@ def velocity_solver(A):
     for name, value in (("pc_hypre_boomeramg_strong_threshold", "0.5"),
                         ("pc_hypre_boomeramg_coarsen_type", "HMIS"),
                         ("pc_hypre_boomeramg_interp_type", "ext+i"),
-                        ("pc_hypre_boomeramg_nodal_coarsen", "1"),
-                        ("pc_factor_mat_solver_type", "mumps" if A.getComm().getSize() > 1 else "cholmod")):
+                        ("pc_hypre_boomeramg_nodal_coarsen", "1")):
         options.set_default(PREFIX + name, value)
+    # CHOLMOD is sequential; MUMPS factors distributed matrices
+    ksp.getPC().setFactorSolverType("mumps" if A.getComm().getSize() > 1 else "cholmod")
     ksp.setFromOptions()
     ksp.setUp()
     return ksp

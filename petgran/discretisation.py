@@ -130,7 +130,7 @@ def _constraint_operator(mesh, pair):
         rows = (np.arange(n_el)[:, None, None, None] * n_s
                 + np.arange(n_s)[None, :, None, None]) * s + np.arange(s)[None, None, :, None]
         cbasis = Basis(mesh, velocity, quadrature=(cpoints, cweights))
-        coords = np.moveaxis(cbasis.global_coordinates().value, 0, -1).reshape(-1, mesh.dim())
+        coords = np.moveaxis(np.asarray(cbasis.global_coordinates()), 0, -1).reshape(-1, mesh.dim())
         weights = cbasis.dx.reshape(-1)
         elements = np.repeat(np.arange(n_el), n_s)
         nodal = np.linalg.inv(r)          # stress nodal values from point values

@@ -1,11 +1,13 @@
 """Cadoux's fixed point (Alg. 1) on the dual problem (36).
 
-Loop: γ = Wλ + w; stop if ‖f_AC(λ, γ)‖∞ < tol; s = μ‖γ_T‖; λ ← argmin of
+Loop: γ = Wλ + w; stop if ‖f_AC(λ, γ)‖∞ < tol; s ← (1 − ω)s + ω μ‖γ_T‖
+(ω = 1 is Alg. 1; the map is no contraction, and ω = 0.5 turns the
+oscillating iterates of the silo into steady convergence); λ ← argmin of
 the SOCQP (37/43) at s (TAO inner solver, warm-started from the previous λ,
 with the adaptive inner tolerance of So-bogus: 0.1·max(tol, min(r, 1))).
 
 Options (prefix ``petgran_``): ``-petgran_tol``, ``-petgran_max_it``,
-``-petgran_monitor``.  A loop that ends above its tolerance raises
+``-petgran_relaxation`` (ω), ``-petgran_monitor``.  A loop that ends above its tolerance raises
 :class:`ConvergenceError` saying how far it got.
 """
 import time
@@ -14,7 +16,7 @@ from dataclasses import dataclass, field
 from petsc4py import PETSc
 
 from . import options
-from .errors import ConvergenceError
+from .errors import ConvergenceError, InputError
 from .inner import Reason
 
 PREFIX = "petgran_"
@@ -22,6 +24,16 @@ INNER_TOLERANCE_FACTOR = 0.1
 DEFAULT_TOL = 1e-6
 DEFAULT_MAX_IT = 200
 DEFAULT_INNER_MAX_IT = 2000
+DEFAULT_RELAXATION = 0.5
+
+
+def relaxation():
+    """ω of the relaxed shift update, from -petgran_relaxation."""
+    omega = options.get_real(PREFIX, "relaxation", DEFAULT_RELAXATION,
+                             "relaxation of the De Saxce shift update, in (0, 1]")
+    if not 0.0 < omega <= 1.0:
+        raise InputError(f"-petgran_relaxation must be in (0, 1], got {omega}")
+    return omega
 
 
 @dataclass
@@ -40,6 +52,7 @@ def solve_dual(W, w, lam, law, tao, context):
                            "tolerance on the Alart-Curnier residual (stress units, max over points)")
     max_it = options.get_int(PREFIX, "max_it", DEFAULT_MAX_IT, "maximum fixed-point iterations")
     monitor = options.get_bool(PREFIX, "monitor", False, "print the fixed-point residual")
+    omega = relaxation()
     options.set_default("petgran_inner_tao_max_it", str(DEFAULT_INNER_MAX_IT))
     tao.setSolution(lam)
     tao.setFromOptions()
@@ -52,6 +65,7 @@ def solve_dual(W, w, lam, law, tao, context):
         Wlam.set(0.0)
     stats, start = FixedPointStats(), time.perf_counter()
     inner_reason = None
+    shift = None
     for it in range(max_it + 1):
         gamma.waxpy(1.0, Wlam, w)
         residual = law.alart_curnier(lam, gamma)
@@ -64,7 +78,9 @@ def solve_dual(W, w, lam, law, tao, context):
             break
         if it == max_it:
             break
-        context.prepare(w, Wlam, law.shift(gamma))
+        target = law.shift(gamma)
+        shift = target if shift is None else (1.0 - omega) * shift + omega * target
+        context.prepare(w, Wlam, shift, omega)
         inner_tol = INNER_TOLERANCE_FACTOR * max(tol, min(residual, 1.0))
         tao.setTolerances(gatol=inner_tol)
         tao.solve()

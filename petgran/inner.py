@@ -13,6 +13,11 @@ gradient (W is linear: W(λ + t d) = Wλ + t Wd):
   bound, gradient-based adaptive restart;
 - ``spg``  Barzilai–Borwein (BB2) step, no line search.
 
+Steps are taken in the diagonal metric M = diag(w̄/w_q) (``-petgran_inner_metric
+weights``, the default, or ``identity``): the cone is invariant under a
+positive scaling of each point, so the projection stays exact, and the
+step becomes uniform in strain rate on graded meshes (γ_q scales with w_q).
+
 The best iterate seen (smallest residual) is the one returned.  Stopping:
 max_q ‖Π_K(λ_q − ξ_q g_q) − λ_q‖ ≤ gatol (``-petgran_inner_tao_gatol``),
 at most ``-petgran_inner_tao_max_it`` iterations.
@@ -23,6 +28,7 @@ from petsc4py import PETSc
 from . import options
 
 METHODS = ("apgd", "spg", "pg")
+METRICS = ("weights", "identity")
 STEP_GROWTH = 1.25       # optimistic step increase after an accepted step
 STEP_SHRINK = 0.5        # backtracking factor
 MAX_BACKTRACKS = 20
@@ -36,7 +42,7 @@ class ProjectedGradient:
 
     def __init__(self, W, law):
         self.W, self.law = W, law
-        self.method, self.fold = "apgd", False
+        self.method, self.fold, self.metric_kind = "apgd", False, "weights"
         self.step = None           # ξ, kept across solves (warm start)
         self.w = self.Wlam = None
         self.shift = None
@@ -49,11 +55,21 @@ class ProjectedGradient:
                                          "projected-gradient variant of the inner SOCQP solver")
         self.fold = options.get_bool(prefix, "fold", self.fold,
                                      "update the De Saxce shift at every inner iteration")
+        self.metric_kind = options.get_choice(prefix, "metric", self.metric_kind, METRICS,
+                                              "diagonal metric of the projected steps")
 
     def setUp(self, tao):
         lam = tao.getSolution()
-        names = ("c", "g", "x", "d", "Wd", "y", "Wy", "prev", "Wprev", "best", "Wbest")
+        names = ("c", "g", "Mg", "x", "d", "Wd", "y", "Wy", "prev", "Wprev", "best", "Wbest",
+                 "metric", "metric_inv", "tmp")
         self.work = {name: lam.duplicate() for name in names}
+        if self.metric_kind == "weights":
+            scale = self.law.weight_metric()
+        else:
+            scale = np.ones(self.law.n)
+        size = lam.getBlockSize()
+        self.work["metric"].array[:] = np.repeat(scale, size)
+        self.work["metric_inv"].array[:] = np.repeat(1.0 / scale, size)
 
     def view(self, tao, viewer):
         viewer.printfASCII(f"petgran projected gradient: method {self.method}, "
@@ -61,26 +77,32 @@ class ProjectedGradient:
                            f"step {self.step}\n")
         self.W.view(viewer)
 
-    def prepare(self, w, Wlam, shift):
-        """w, the maintained product Wλ, and the frozen shift (an array of
-        owned blocks, ignored when folding)."""
-        self.w, self.Wlam, self.shift = w, Wlam, shift
+    def prepare(self, w, Wlam, shift, relaxation):
+        """w, the maintained product Wλ, the shift (an array of owned
+        blocks: frozen, or the start of the relaxed updates when folding)."""
+        self.w, self.Wlam, self.shift, self.relaxation = w, Wlam, shift, relaxation
 
     # -- helpers -------------------------------------------------------------
     def _linear_term(self, Wlam, c):
-        """c = w + (s; 0), s from γ = Wλ + w when folding."""
+        """c = w + (s; 0); when folding s ← (1 − ω)s + ω μ‖γ_T‖ with γ = Wλ + w."""
         if self.fold:
             c.waxpy(1.0, Wlam, self.w)
-            shift = self.law.shift(c)
-        else:
-            shift = self.shift
-        c.array[:] = self.w.array + shift.ravel()
+            self.shift = (1.0 - self.relaxation) * self.shift + self.relaxation * self.law.shift(c)
+        c.array[:] = self.w.array + self.shift.ravel()
+
+    def _metric_dot(self, which, x, y):
+        """⟨x, M y⟩ (which = "metric") or ⟨x, M⁻¹ y⟩ (which = "metric_inv")."""
+        tmp = self.work["tmp"]
+        tmp.pointwiseMult(self.work[which], y)
+        return x.dot(tmp)
 
     def _initial_step(self, g):
-        Wg = self.work["Wd"]
-        self.W.mult(g, Wg)
-        curvature = g.dot(Wg)
-        return g.dot(g) / curvature if curvature > 0 else 1.0
+        """Exact minimiser of J along −Mg."""
+        Mg, WMg = self.work["Mg"], self.work["Wd"]
+        Mg.pointwiseMult(self.work["metric"], g)
+        self.W.mult(Mg, WMg)
+        curvature = Mg.dot(WMg)
+        return g.dot(Mg) / curvature if curvature > 0 else 1.0
 
     def _objective(self, lam, Wlam, c):
         return 0.5 * lam.dot(Wlam) + lam.dot(c)
@@ -131,9 +153,10 @@ class ProjectedGradient:
         tao.setConvergedReason(reason)
 
     def _projected_direction(self, base, gradient):
-        """x = Π_K(base − ξ gradient), d = x − base, Wd."""
+        """x = Π_K(base − ξ M gradient), d = x − base, Wd."""
         v = self.work
-        v["x"].waxpy(-self.step, gradient, base)
+        v["Mg"].pointwiseMult(v["metric"], gradient)
+        v["x"].waxpy(-self.step, v["Mg"], base)
         self.law.project(v["x"])
         v["d"].waxpy(-1.0, base, v["x"])
         self.W.mult(v["d"], v["Wd"])
@@ -150,8 +173,8 @@ class ProjectedGradient:
         g = self.work["g"]
         d, Wd = self._projected_direction(lam, g)
         lam.axpy(1.0, d), Wlam.axpy(1.0, Wd)
-        curvature, wd2 = d.dot(Wd), Wd.dot(Wd)
-        if curvature > 0 and wd2 > 0:
+        curvature, wd2 = d.dot(Wd), self._metric_dot("metric", Wd, Wd)
+        if curvature > 0 and wd2 > 0:       # BB2 in the metric: ⟨d, Wd⟩ / ⟨Wd, M Wd⟩
             self.step = float(np.clip(curvature / wd2, xi0 / BB_CLAMP, xi0 * BB_CLAMP))
 
     def _apgd_step(self, lam, Wlam, c, theta):
@@ -164,7 +187,7 @@ class ProjectedGradient:
         gy.waxpy(1.0, Wy, c)
         for _ in range(MAX_BACKTRACKS):
             d, Wd = self._projected_direction(y, gy)
-            if d.dot(Wd) <= d.dot(d) / self.step:
+            if d.dot(Wd) <= self._metric_dot("metric_inv", d, d) / self.step:
                 break
             self.step *= STEP_SHRINK
         lam.copy(v["prev"]), Wlam.copy(v["Wprev"])

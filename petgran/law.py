@@ -24,7 +24,8 @@ class Law:
         self.bi = np.broadcast_to(np.asarray(bi, dtype=float), (self.n,)).copy()
         if (self.mu < 0).any() or (self.bi < 0).any():
             raise ValueError("friction coefficient and Bingham number must be non-negative")
-        self.xi = stress_scale / (2.0 * np.asarray(weights, dtype=float))
+        self.weights = np.asarray(weights, dtype=float)
+        self.xi = stress_scale / (2.0 * self.weights)
         self.comm = comm.tompi4py() if hasattr(comm, "tompi4py") else comm
 
     def _blocks(self, vec_or_array):
@@ -42,6 +43,12 @@ class Law:
         out = np.zeros_like(blocks)
         out[:, 0] = self.mu * np.linalg.norm(blocks[:, 1:], axis=1)
         return out
+
+    def weight_metric(self):
+        """w̄ / w_q per owned point, w̄ the mean weight over all ranks."""
+        total = self.comm.allreduce(float(self.weights.sum()))
+        count = self.comm.allreduce(self.n)
+        return (total / count) / self.weights
 
     def global_max(self, local):
         value = float(local.max()) if len(local) else 0.0

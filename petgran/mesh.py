@@ -8,6 +8,9 @@ from skfem import MeshTri
 from .errors import InputError
 
 
+MAX_JITTER = 0.3   # keeps every triangle of the jittered grid positively oriented
+
+
 def _divisions(length, h):
     n = int(round(length / h))
     if n < 1:
@@ -15,9 +18,16 @@ def _divisions(length, h):
     return n
 
 
-def rectangle(x=(-1.0, 0.0), y=(-1.0, 1.0), h=0.0625):
-    """Structured triangulation of [x0, x1] x [y0, y1] with boundaries
-    ``left``, ``right``, ``bottom`` and ``top``."""
+def rectangle(x=(-1.0, 0.0), y=(-1.0, 1.0), h=0.0625, jitter=0.0, seed=0):
+    """Triangulation of [x0, x1] x [y0, y1] with boundaries ``left``,
+    ``right``, ``bottom`` and ``top``.
+
+    ``jitter`` in [0, 0.3] moves each interior vertex by a random offset of
+    at most jitter·h per coordinate (seeded), so that no mesh line follows a
+    yield surface by accident; 0 gives the structured mesh.
+    """
+    if not 0.0 <= jitter <= MAX_JITTER:
+        raise InputError(f"mesh jitter must be in [0, {MAX_JITTER}], got {jitter}")
     (x0, x1), (y0, y1) = x, y
     if not (x1 > x0 and y1 > y0):
         raise InputError(f"rectangle needs x0 < x1 and y0 < y1, got x = {list(x)}, y = {list(y)}")
@@ -26,6 +36,14 @@ def rectangle(x=(-1.0, 0.0), y=(-1.0, 1.0), h=0.0625):
     nx, ny = _divisions(x1 - x0, h), _divisions(y1 - y0, h)
     mesh = MeshTri.init_tensor(np.linspace(x0, x1, nx + 1), np.linspace(y0, y1, ny + 1))
     tol = 1e-9 * max(x1 - x0, y1 - y0)
+    if jitter > 0:
+        p = mesh.p.copy()
+        interior = np.ones(p.shape[1], dtype=bool)
+        interior[mesh.boundary_nodes()] = False
+        offsets = np.random.default_rng(seed).uniform(-1.0, 1.0, p.shape)
+        spacing = np.array([[(x1 - x0) / nx], [(y1 - y0) / ny]])
+        p[:, interior] += jitter * spacing * offsets[:, interior]
+        mesh = MeshTri(p, mesh.t)
     return mesh.with_boundaries({
         "left": lambda p: np.abs(p[0] - x0) < tol,
         "right": lambda p: np.abs(p[0] - x1) < tol,
@@ -34,7 +52,61 @@ def rectangle(x=(-1.0, 0.0), y=(-1.0, 1.0), h=0.0625):
     })
 
 
-GENERATORS = {"rectangle": rectangle}
+def _grid(breaks, h):
+    """Grid coordinates through every break point, spacing close to h."""
+    pieces = [np.linspace(a, b, max(1, int(round((b - a) / h))) + 1)[:-1]
+              for a, b in zip(breaks[:-1], breaks[1:])]
+    return np.concatenate(pieces + [[breaks[-1]]])
+
+
+def _silo_grid(width, height, outlet, extension, h):
+    return _grid([0.0, outlet / 2, width], h), _grid([-extension, 0.0, height], h)
+
+
+def _silo_vertices(width, height, outlet, extension, h):
+    x, y = _silo_grid(width, height, outlet, extension, h)
+    return len(x) * len(y) - np.sum(x > outlet / 2) * np.sum(y < 0)
+
+
+def _silo_mesh(width, height, outlet, extension, h):
+    x, y = _silo_grid(width, height, outlet, extension, h)
+    box = MeshTri.init_tensor(x, y)
+    centroids = box.p[:, box.t].mean(axis=1)
+    return box.remove_elements(np.nonzero((centroids[1] < 0) & (centroids[0] > outlet / 2))[0])
+
+
+def silo(width=8.0, height=8.0, outlet=2.0, extension=0.5, h=None, vertices=None):
+    """Half-silo of Fig. 8: [0, width] x [0, height], an outlet of full width
+    ``outlet`` at the bottom (x <= outlet/2 on the half-silo), extended below
+    it by ``extension``.  Boundaries: ``axis`` (x = 0, symmetry), ``wall``
+    (silo floor and side wall), ``top`` (free surface) and ``outlet`` (bottom
+    and side of the extension).  Give either the mesh size ``h`` or a target
+    number of ``vertices`` (the size is then chosen to come closest).
+    """
+    if not (width > outlet / 2 > 0 and height > 0 and extension > 0):
+        raise InputError("silo needs width > outlet/2 > 0, height > 0 and extension > 0")
+    if (h is None) == (vertices is None):
+        raise InputError("silo mesh needs exactly one of h or vertices")
+    if vertices is not None:
+        if vertices < 16:
+            raise InputError(f"silo mesh needs at least 16 vertices, got {vertices}")
+        candidates = np.sqrt(width * height / vertices) * np.linspace(0.5, 1.5, 201)
+        counts = [_silo_vertices(width, height, outlet, extension, c) for c in candidates]
+        h = candidates[int(np.argmin(np.abs(np.array(counts) - vertices)))]
+    elif h <= 0:
+        raise InputError(f"mesh size h must be positive, got {h}")
+    mesh = _silo_mesh(width, height, outlet, extension, h)
+    tol = 1e-9 * max(width, height)
+    half = outlet / 2
+    return mesh.with_boundaries({
+        "axis": lambda p: np.abs(p[0]) < tol,
+        "wall": lambda p: ((np.abs(p[1]) < tol) & (p[0] > half)) | (np.abs(p[0] - width) < tol),
+        "top": lambda p: np.abs(p[1] - height) < tol,
+        "outlet": lambda p: (np.abs(p[1] + extension) < tol) | ((np.abs(p[0] - half) < tol) & (p[1] < 0)),
+    })
+
+
+GENERATORS = {"rectangle": rectangle, "silo": silo}
 
 
 def build(spec):

@@ -43,9 +43,9 @@ def poiseuille_errors(basis, u, re, bi):
     exact_nodes = poiseuille_velocity(y_nodes, re, bi)
     linf = np.abs(np.concatenate([u[0::2] - exact_nodes, u[1::2]])).max()
     uh = basis.interpolate(u)
-    y_q = basis.global_coordinates().value[1]
-    linf = max(linf, np.abs(uh.value[0] - poiseuille_velocity(y_q, re, bi)).max(),
-               np.abs(uh.value[1]).max())
+    y_q = np.asarray(basis.global_coordinates())[1]
+    linf = max(linf, np.abs(np.asarray(uh)[0] - poiseuille_velocity(y_q, re, bi)).max(),
+               np.abs(np.asarray(uh)[1]).max())
 
     @Functional
     def h1_error(w):

@@ -1,0 +1,91 @@
+"""Shared fixtures: the PETSc options database kept clean, the case files,
+output directories, and small Poiseuille cases built with overrides.
+
+The PETSc options database is global per process.  Tests that set options
+use the ``petsc_options`` fixture; on top of that every test runs inside
+``_isolated_petsc_options``, which restores the database to what it was
+before the test — petgran itself writes its code defaults there
+(``options.set_default``), so without it one test's defaults would become
+the next test's "user" options.
+"""
+import pathlib
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+CASES = ROOT / "cases"
+POISEUILLE = CASES / "poiseuille.toml"
+
+
+class OptionsGuard:
+    """Set PETSc options for a test and put the database back afterwards."""
+
+    def __init__(self):
+        from petsc4py import PETSc
+        self._options = PETSc.Options()
+        self._saved = self._options.getAll()
+
+    def set(self, name, value=None):
+        """``-name value`` (``name`` without the dash; ``None`` for a flag)."""
+        name = name.lstrip("-")
+        if value is None:
+            self._options.setValue(name, None)
+        else:
+            self._options.setValue(name, str(value))
+
+    def restore(self):
+        """Back to the database as it was when the guard was made."""
+        current = self._options.getAll()
+        for name in current:
+            if name not in self._saved:
+                self._options.delValue(name)
+        for name, value in self._saved.items():
+            if name not in current or current[name] != value:
+                self._options.setValue(name, value)
+
+
+@pytest.fixture(autouse=True)
+def _isolated_petsc_options():
+    guard = OptionsGuard()
+    yield
+    guard.restore()
+
+
+@pytest.fixture
+def petsc_options():
+    """Set PETSc options with ``petsc_options.set(name, value)``; they are
+    removed when the test ends (``restore()`` does it earlier)."""
+    guard = OptionsGuard()
+    yield guard
+    guard.restore()
+
+
+@pytest.fixture(scope="session")
+def cases_dir():
+    return CASES
+
+
+@pytest.fixture(scope="session")
+def poiseuille_path():
+    return POISEUILLE
+
+
+@pytest.fixture
+def out_dir(tmp_path):
+    """An output directory that does not exist yet (inside tmp_path)."""
+    path = tmp_path / "out"
+    assert not path.exists()
+    return path
+
+
+def poiseuille(*overrides, h=0.125):
+    """The Poiseuille case at mesh size ``h`` with ``--set``-style overrides."""
+    from petgran import case
+    return case.load(POISEUILLE, [f"mesh.h={h}", *overrides])
+
+
+@pytest.fixture
+def small_case():
+    """Factory: ``small_case("rheology.bi=0.5", h=0.25)`` -> validated case dict."""
+    return poiseuille
+

@@ -1,0 +1,79 @@
+"""Under ``mpiexec -n 2``: the distributed solve gives the serial result to
+solver tolerance (DESIGN.md, parallel model), on every rank.
+
+Run with
+``mpiexec -n 2 .venv/bin/python -m pytest -q -m mpi -p no:cacheprovider tests``.
+"""
+import json
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+from petsc4py import PETSc
+
+from conftest import OptionsGuard, poiseuille
+from petgran.creeping import solve_creeping
+
+WORLD = PETSc.COMM_WORLD
+pytestmark = [pytest.mark.mpi,
+              pytest.mark.skipif(WORLD.getSize() < 2, reason="needs mpiexec -n 2")]
+SOLVER_TOLERANCE = 1e-6
+
+
+def all_ranks_agree(flag):
+    return WORLD.tompi4py().allreduce(bool(flag), op=MPI.LAND)
+
+
+def relative_difference(u, v):
+    return np.abs(u - v).max() / np.abs(v).max()
+
+
+@pytest.mark.parametrize("element, overrides, h", [
+    ("P2-P1d", ("rheology.bi=0.3",), 1 / 8),
+    ("P2-P1d", ("rheology.bi=0.5", "mesh.jitter=0.2"), 1 / 4),   # no mesh line on the yield surfaces
+    ("P1-P1", ("rheology.bi=0.3",), 1 / 8),   # continuous stresses: points at the vertices
+])
+def test_parallel_velocity_is_the_serial_one(element, overrides, h):
+    case = poiseuille(f'discretisation.element="{element}"', *overrides, h=h)
+    guard = OptionsGuard()
+    parallel = solve_creeping(case, comm=WORLD)
+    guard.restore()                  # each solve with petgran's own defaults for its communicator
+    serial = solve_creeping(case, comm=PETSc.COMM_SELF)
+    assert parallel.statistics["ranks"] == WORLD.getSize()
+    assert serial.statistics["ranks"] == 1
+    assert parallel.statistics["converged"] and serial.statistics["converged"]
+    assert parallel.statistics["alart_curnier_residual"] < SOLVER_TOLERANCE
+    assert parallel.velocity.shape == serial.velocity.shape == (parallel.disc.basis.N,)
+    assert all_ranks_agree(relative_difference(parallel.velocity, serial.velocity) <= SOLVER_TOLERANCE)
+    assert parallel.stress.shape == serial.stress.shape
+
+
+def test_gathered_velocity_is_the_same_on_every_rank():
+    solution = solve_creeping(poiseuille("rheology.bi=0.3", h=1 / 8), comm=WORLD)
+    mpi = WORLD.tompi4py()
+    everyone = mpi.allgather(solution.velocity)
+    for other in everyone:
+        np.testing.assert_array_equal(other, solution.velocity)
+    # and every rank did own a share of the work: the velocity is not zero anywhere it should flow
+    assert solution.velocity[0::2].max() > 0.1
+
+
+def test_run_case_writes_once_with_the_parallel_statistics(tmp_path):
+    from petgran.run import run_case
+    mpi = WORLD.tompi4py()
+    out = mpi.bcast(str(tmp_path / "out") if mpi.rank == 0 else None)
+    summary = run_case(poiseuille("rheology.bi=0.3", h=1 / 8), out)
+    mpi.barrier()
+    assert summary["solver"]["ranks"] == WORLD.getSize()
+    assert summary["errors"]["linf"] < 0.02
+    if mpi.rank == 0:
+        written = json.loads((tmp_path / "out" / "summary.json").read_text())
+        assert written["solver"]["ranks"] == WORLD.getSize()
+        assert written["errors"]["linf"] == pytest.approx(summary["errors"]["linf"])
+
+
+def test_serial_then_parallel_solve_in_one_process():
+    case = poiseuille("rheology.bi=0.3", h=1 / 8)
+    serial = solve_creeping(case, comm=PETSc.COMM_SELF)
+    parallel = solve_creeping(case, comm=WORLD)
+    assert relative_difference(parallel.velocity, serial.velocity) <= SOLVER_TOLERANCE
