@@ -25,6 +25,13 @@ DEFAULT_TOL = 1e-6
 DEFAULT_MAX_IT = 200
 DEFAULT_INNER_MAX_IT = 2000
 DEFAULT_RELAXATION = 0.5
+RESIDUALS = ("alart_curnier", "fischer_burmeister")
+
+
+def stopping_residual():
+    """Which residual -petgran_tol applies to (-petgran_residual)."""
+    return options.get_choice(PREFIX, "residual", RESIDUALS[0], RESIDUALS,
+                              "residual of the stopping test (max over points)")
 
 
 def relaxation():
@@ -41,7 +48,7 @@ class FixedPointStats:
     iterations: int = 0
     inner_iterations: int = 0
     residual: float = float("nan")
-    history: list = field(default_factory=list)   # (outer it, wall time, AC residual)
+    history: list = field(default_factory=list)   # (outer it, wall time, stopping residual)
     converged: bool = False
 
 
@@ -49,10 +56,11 @@ def solve_dual(W, w, lam, law, tao, context):
     """Solve (36) for λ in place (initial guess on entry).  Returns the
     stats and the final γ (a new Vec)."""
     tol = options.get_real(PREFIX, "tol", DEFAULT_TOL,
-                           "tolerance on the Alart-Curnier residual (stress units, max over points)")
+                           "tolerance on the stopping residual (-petgran_residual), stress units, max over points")
     max_it = options.get_int(PREFIX, "max_it", DEFAULT_MAX_IT, "maximum fixed-point iterations")
     monitor = options.get_bool(PREFIX, "monitor", False, "print the fixed-point residual")
     omega = relaxation()
+    kind = stopping_residual()
     options.set_default("petgran_inner_tao_max_it", str(DEFAULT_INNER_MAX_IT))
     tao.setSolution(lam)
     tao.setFromOptions()
@@ -68,11 +76,11 @@ def solve_dual(W, w, lam, law, tao, context):
     shift = None
     for it in range(max_it + 1):
         gamma.waxpy(1.0, Wlam, w)
-        residual = law.alart_curnier(lam, gamma)
+        residual = law.residual(kind, lam, gamma)
         stats.iterations, stats.residual = it, residual
         stats.history.append((it, time.perf_counter() - start, residual))
         if monitor:
-            PETSc.Sys.Print(f"  {it:3d} petgran fixed point: Alart-Curnier residual {residual:.6e}")
+            PETSc.Sys.Print(f"  {it:3d} petgran fixed point: {kind} residual {residual:.6e}")
         if residual < tol:
             stats.converged = True
             break
@@ -89,7 +97,7 @@ def solve_dual(W, w, lam, law, tao, context):
     if not stats.converged:
         last = options.reason_name(Reason, inner_reason) if inner_reason is not None else "none"
         raise ConvergenceError(
-            f"fixed point did not converge: Alart-Curnier residual {stats.residual:.3e} > tolerance "
+            f"fixed point did not converge: {kind} residual {stats.residual:.3e} > tolerance "
             f"{tol:.1e} after {stats.iterations} iterations (last inner solve: {last}); "
             f"raise -petgran_max_it or -petgran_inner_tao_max_it, or try another -petgran_inner_method")
     Wlam.destroy()

@@ -73,12 +73,13 @@ def _stress(z, n_q, s, mu, bi):
 def solve_primal(A, H, l, k, law, mu, bi):
     """Alg. 3: s ← μ‖γ_T‖, u ← argmin of (39)/(42) at s, until the
     Alart–Curnier residual of (λ, γ) is below -petgran_tol."""
-    from .fixed_point import DEFAULT_MAX_IT, DEFAULT_TOL, FixedPointStats, relaxation
+    from .fixed_point import DEFAULT_MAX_IT, DEFAULT_TOL, FixedPointStats, relaxation, stopping_residual
     if np.ndim(mu) or np.ndim(bi):
         raise InputError("the interior-point baseline needs a uniform mu and bi")
     tol = options.get_real("petgran_", "tol", DEFAULT_TOL, "tolerance on the fixed-point residual")
     max_it = options.get_int("petgran_", "max_it", DEFAULT_MAX_IT, "maximum fixed-point iterations")
     omega = relaxation()
+    kind = stopping_residual()
     verbose = options.get_bool(PREFIX, "verbose", False, "print Clarabel's iterations")
     gap = options.get_real(PREFIX, "tol_gap", 1e-10, "Clarabel relative and absolute gap tolerance")
     settings = clarabel.DefaultSettings()
@@ -94,7 +95,7 @@ def solve_primal(A, H, l, k, law, mu, bi):
     ip_iterations = 0
     for it in range(max_it + 1):
         if it > 0:
-            residual = law.alart_curnier(lam.ravel(), gamma)
+            residual = law.residual(kind, lam.ravel(), gamma)
             stats.iterations, stats.residual = it, residual
             stats.history.append((it, time.perf_counter() - start, residual))
             if residual < tol:

@@ -71,6 +71,16 @@ class Law:
         f = rheology.f_ds(self._blocks(lam), self._blocks(gamma), self.mu, self.bi, xi=self.xi)
         return self.global_max(np.linalg.norm(f, axis=1))
 
+    def residual(self, kind, lam, gamma):
+        """The stopping residual named by -petgran_residual."""
+        if kind == "fischer_burmeister":
+            value = self.fischer_burmeister(lam, gamma)
+            if value is None:
+                raise ValueError("the Fischer-Burmeister residual needs Bi = 0 and mu > 0; "
+                                 "use -petgran_residual alart_curnier")
+            return value
+        return self.alart_curnier(lam, gamma)
+
     def fischer_burmeister(self, lam, gamma):
         """max_q ‖φ_FB(λ_q, γ_q)‖ (§6.4); None where it is not defined
         (Bi > 0 or μ = 0 somewhere)."""
