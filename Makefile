@@ -39,5 +39,9 @@ case-poiseuille: setup
 convergence: setup
 	$(PY) scripts/convergence.py --out bench
 
+# Table 2 / Fig. 15 of the paper on the creeping silo (QUICK=1: Meshes 1-2 only)
+bench-table2 bench-fig15: setup
+	$(PY) scripts/table2.py --out bench $(if $(QUICK),--quick)
+
 clean:
 	rm -rf $(OUT) .pytest_cache

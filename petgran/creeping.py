@@ -78,6 +78,7 @@ def _statistics(stats, law, lam, gamma):
         "fixed_point_iterations": stats.iterations,
         "inner_iterations": stats.inner_iterations,
         "stopping_residual": stats.residual,
+        "stopping_residual_kind": stats.residual_kind,
         "alart_curnier_residual": law.alart_curnier(lam, gamma),
         "de_saxce_residual": law.de_saxce(lam, gamma),
         "fischer_burmeister_residual": law.fischer_burmeister(lam, gamma),

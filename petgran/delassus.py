@@ -2,8 +2,9 @@
 
 W is dense and never assembled: it is a PETSc MatShell whose ``mult`` does
 one transposed product, one KSP solve and one product.  The KSP has the
-options prefix ``petgran_A_``: CG with hypre BoomerAMG by default, any
-KSP/PC from the command line (``-petgran_A_pc_type cholesky``).
+options prefix ``petgran_A_``: a Cholesky factorisation (CHOLMOD serial,
+MUMPS parallel) made once by default, any KSP/PC from the command line
+(``-petgran_A_ksp_type cg -petgran_A_pc_type hypre`` for CG + BoomerAMG).
 """
 from petsc4py import PETSc
 

@@ -1,13 +1,15 @@
 """Cadoux's fixed point (Alg. 1) on the dual problem (36).
 
-Loop: γ = Wλ + w; stop if ‖f_AC(λ, γ)‖∞ < tol; s ← (1 − ω)s + ω μ‖γ_T‖
-(ω = 1 is Alg. 1; the map is no contraction, and ω = 0.5 turns the
-oscillating iterates of the silo into steady convergence); λ ← argmin of
+Loop: γ = Wλ + w; stop if the residual (f_AC or FB) < tol; s ← G(s) =
+μ‖γ_T‖ mixed by :mod:`anderson` (relaxation ω = 0.5 turns the oscillating
+iterates of the silo into steady convergence, Anderson depth 5 nearly
+halves their number); λ ← argmin of
 the SOCQP (37/43) at s (TAO inner solver, warm-started from the previous λ,
 with the adaptive inner tolerance of So-bogus: 0.1·max(tol, min(r, 1))).
 
 Options (prefix ``petgran_``): ``-petgran_tol``, ``-petgran_max_it``,
-``-petgran_relaxation`` (ω), ``-petgran_monitor``.  A loop that ends above its tolerance raises
+``-petgran_relaxation`` (ω), ``-petgran_anderson_depth``, ``-petgran_residual``,
+``-petgran_monitor``.  A loop that ends above its tolerance raises
 :class:`ConvergenceError` saying how far it got.
 """
 import time
@@ -16,6 +18,7 @@ from dataclasses import dataclass, field
 from petsc4py import PETSc
 
 from . import options
+from .anderson import Anderson
 from .errors import ConvergenceError, InputError
 from .inner import Reason
 
@@ -25,6 +28,7 @@ DEFAULT_TOL = 1e-6
 DEFAULT_MAX_IT = 200
 DEFAULT_INNER_MAX_IT = 2000
 DEFAULT_RELAXATION = 0.5
+DEFAULT_ANDERSON_DEPTH = 5
 RESIDUALS = ("alart_curnier", "fischer_burmeister")
 
 
@@ -43,11 +47,22 @@ def relaxation():
     return omega
 
 
+def shift_mixing(comm):
+    """The shift update: relaxation ω (-petgran_relaxation) and Anderson
+    depth m (-petgran_anderson_depth, 0 for the relaxed update alone)."""
+    depth = options.get_int(PREFIX, "anderson_depth", DEFAULT_ANDERSON_DEPTH,
+                            "Anderson acceleration of the shift: iterates mixed (0: relaxation only)")
+    if depth < 0:
+        raise InputError(f"-petgran_anderson_depth must be >= 0, got {depth}")
+    return Anderson(depth, relaxation(), comm)
+
+
 @dataclass
 class FixedPointStats:
     iterations: int = 0
     inner_iterations: int = 0
     residual: float = float("nan")
+    residual_kind: str = RESIDUALS[0]
     history: list = field(default_factory=list)   # (outer it, wall time, stopping residual)
     converged: bool = False
 
@@ -59,7 +74,7 @@ def solve_dual(W, w, lam, law, tao, context):
                            "tolerance on the stopping residual (-petgran_residual), stress units, max over points")
     max_it = options.get_int(PREFIX, "max_it", DEFAULT_MAX_IT, "maximum fixed-point iterations")
     monitor = options.get_bool(PREFIX, "monitor", False, "print the fixed-point residual")
-    omega = relaxation()
+    mixing = shift_mixing(law.comm)
     kind = stopping_residual()
     options.set_default("petgran_inner_tao_max_it", str(DEFAULT_INNER_MAX_IT))
     tao.setSolution(lam)
@@ -71,7 +86,7 @@ def solve_dual(W, w, lam, law, tao, context):
         W.mult(lam, Wlam)
     else:
         Wlam.set(0.0)
-    stats, start = FixedPointStats(), time.perf_counter()
+    stats, start = FixedPointStats(residual_kind=kind), time.perf_counter()
     inner_reason = None
     shift = None
     for it in range(max_it + 1):
@@ -86,9 +101,8 @@ def solve_dual(W, w, lam, law, tao, context):
             break
         if it == max_it:
             break
-        target = law.shift(gamma)
-        shift = target if shift is None else (1.0 - omega) * shift + omega * target
-        context.prepare(w, Wlam, shift, omega)
+        shift = mixing.update(shift, law.shift(gamma))
+        context.prepare(w, Wlam, shift, mixing.omega)
         inner_tol = INNER_TOLERANCE_FACTOR * max(tol, min(residual, 1.0))
         tao.setTolerances(gatol=inner_tol)
         tao.solve()

@@ -73,12 +73,12 @@ def _stress(z, n_q, s, mu, bi):
 def solve_primal(A, H, l, k, law, mu, bi):
     """Alg. 3: s ← μ‖γ_T‖, u ← argmin of (39)/(42) at s, until the
     Alart–Curnier residual of (λ, γ) is below -petgran_tol."""
-    from .fixed_point import DEFAULT_MAX_IT, DEFAULT_TOL, FixedPointStats, relaxation, stopping_residual
+    from .fixed_point import DEFAULT_MAX_IT, DEFAULT_TOL, FixedPointStats, shift_mixing, stopping_residual
     if np.ndim(mu) or np.ndim(bi):
         raise InputError("the interior-point baseline needs a uniform mu and bi")
     tol = options.get_real("petgran_", "tol", DEFAULT_TOL, "tolerance on the fixed-point residual")
     max_it = options.get_int("petgran_", "max_it", DEFAULT_MAX_IT, "maximum fixed-point iterations")
-    omega = relaxation()
+    mixing = shift_mixing(law.comm)
     kind = stopping_residual()
     verbose = options.get_bool(PREFIX, "verbose", False, "print Clarabel's iterations")
     gap = options.get_real(PREFIX, "tol_gap", 1e-10, "Clarabel relative and absolute gap tolerance")
@@ -89,8 +89,8 @@ def solve_primal(A, H, l, k, law, mu, bi):
     n_q = law.n
     s = H.shape[0] // n_q
     gamma = k.copy()
-    stats, start = FixedPointStats(), time.perf_counter()
-    shift = np.zeros(n_q)
+    stats, start = FixedPointStats(residual_kind=kind), time.perf_counter()
+    shift = None
     lam = np.zeros((n_q, s))
     ip_iterations = 0
     for it in range(max_it + 1):
@@ -103,7 +103,7 @@ def solve_primal(A, H, l, k, law, mu, bi):
                 break
         if it == max_it:
             break
-        P, q, A_c, b, cones = _primal_socp(A, H, l, k, shift, mu, bi, s)
+        P, q, A_c, b, cones = _primal_socp(A, H, l, k, np.zeros(n_q) if shift is None else shift, mu, bi, s)
         solution = clarabel.DefaultSolver(P, q, A_c, b, cones, settings).solve()
         if str(solution.status) not in ("Solved", "AlmostSolved"):
             raise ConvergenceError(f"interior point (Clarabel) ended with status {solution.status} "
@@ -113,7 +113,7 @@ def solve_primal(A, H, l, k, law, mu, bi):
         lam = _stress(np.asarray(solution.z), n_q, s, mu, bi)
         gamma = H @ u + k
         target = mu * np.linalg.norm(gamma.reshape(n_q, s)[:, 1:], axis=1)
-        shift = target if it == 0 else (1.0 - omega) * shift + omega * target
+        shift = mixing.update(shift, target)
     if not stats.converged:
         raise ConvergenceError(f"interior-point fixed point did not converge: residual {stats.residual:.3e} "
                                f"> tolerance {tol:.1e} after {stats.iterations} iterations")
