@@ -13,6 +13,8 @@ Options (prefix ``petgran_``): ``-petgran_tol``, ``-petgran_max_it``,
 :class:`ConvergenceError` saying how far it got.
 """
 import time
+
+import numpy as np
 from dataclasses import dataclass, field
 
 from petsc4py import PETSc
@@ -23,7 +25,9 @@ from .errors import ConvergenceError, InputError
 from .inner import Reason
 
 PREFIX = "petgran_"
-INNER_TOLERANCE_FACTOR = 0.1
+DEFAULT_INNER_FACTOR = 0.1
+DEFAULT_STAGNATION = 30      # iterations without a 10% gain on the best residual
+STAGNATION_GAIN = 0.9
 DEFAULT_TOL = 1e-6
 DEFAULT_MAX_IT = 200
 DEFAULT_INNER_MAX_IT = 2000
@@ -75,6 +79,10 @@ def solve_dual(W, w, lam, law, tao, context):
     max_it = options.get_int(PREFIX, "max_it", DEFAULT_MAX_IT, "maximum fixed-point iterations")
     monitor = options.get_bool(PREFIX, "monitor", False, "print the fixed-point residual")
     mixing = shift_mixing(law.comm)
+    inner_factor = options.get_real(PREFIX, "inner_factor", DEFAULT_INNER_FACTOR,
+                                    "inner tolerance = factor * max(tol, min(outer residual, 1))")
+    window = options.get_int(PREFIX, "stagnation", DEFAULT_STAGNATION,
+                             "stop after this many iterations without a 10% gain on the best residual (0: never)")
     kind = stopping_residual()
     options.set_default("petgran_inner_tao_max_it", str(DEFAULT_INNER_MAX_IT))
     tao.setSolution(lam)
@@ -82,13 +90,15 @@ def solve_dual(W, w, lam, law, tao, context):
     tao.setUp()
 
     Wlam, gamma = lam.duplicate(), lam.duplicate()
-    if lam.norm() > 0:
+    cold = lam.norm() == 0
+    if not cold:
         W.mult(lam, Wlam)
     else:
         Wlam.set(0.0)
     stats, start = FixedPointStats(residual_kind=kind), time.perf_counter()
     inner_reason = None
     shift = None
+    best, best_it, stagnated = float("inf"), 0, False
     for it in range(max_it + 1):
         gamma.waxpy(1.0, Wlam, w)
         residual = law.residual(kind, lam, gamma)
@@ -99,20 +109,31 @@ def solve_dual(W, w, lam, law, tao, context):
         if residual < tol:
             stats.converged = True
             break
-        if it == max_it:
+        if residual < STAGNATION_GAIN * best:
+            best, best_it = residual, it
+        stagnated = window > 0 and it - best_it >= window
+        if it == max_it or stagnated:
             break
-        shift = mixing.update(shift, law.shift(gamma))
+        if it == 0 and cold:
+            shift = np.zeros_like(law.shift(gamma))   # s_0 = 0: a true pair (s_0, G(s_0)) next
+        else:
+            shift = mixing.update(shift, law.shift(gamma))
         context.prepare(w, Wlam, shift, mixing.omega)
-        inner_tol = INNER_TOLERANCE_FACTOR * max(tol, min(residual, 1.0))
+        inner_tol = inner_factor * max(tol, min(residual, 1.0))
         tao.setTolerances(gatol=inner_tol)
         tao.solve()
         stats.inner_iterations += tao.getIterationNumber()
         inner_reason = tao.getConvergedReason()
     if not stats.converged:
         last = options.reason_name(Reason, inner_reason) if inner_reason is not None else "none"
+        if stagnated:
+            why = (f"stagnated: no 10% gain on the best residual {best:.3e} (iteration {best_it}) in "
+                   f"{window} iterations; nearly rigid flows (large mu) converge with "
+                   f"-petgran_solver interior_point")
+        else:
+            why = "raise -petgran_max_it or -petgran_inner_tao_max_it, or try another -petgran_inner_method"
         raise ConvergenceError(
             f"fixed point did not converge: {kind} residual {stats.residual:.3e} > tolerance "
-            f"{tol:.1e} after {stats.iterations} iterations (last inner solve: {last}); "
-            f"raise -petgran_max_it or -petgran_inner_tao_max_it, or try another -petgran_inner_method")
+            f"{tol:.1e} after {stats.iterations} iterations (last inner solve: {last}); {why}")
     Wlam.destroy()
     return stats, gamma

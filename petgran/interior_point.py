@@ -90,7 +90,7 @@ def solve_primal(A, H, l, k, law, mu, bi):
     s = H.shape[0] // n_q
     gamma = k.copy()
     stats, start = FixedPointStats(residual_kind=kind), time.perf_counter()
-    shift = None
+    shift = np.zeros(n_q)
     lam = np.zeros((n_q, s))
     ip_iterations = 0
     for it in range(max_it + 1):
@@ -103,7 +103,7 @@ def solve_primal(A, H, l, k, law, mu, bi):
                 break
         if it == max_it:
             break
-        P, q, A_c, b, cones = _primal_socp(A, H, l, k, np.zeros(n_q) if shift is None else shift, mu, bi, s)
+        P, q, A_c, b, cones = _primal_socp(A, H, l, k, shift, mu, bi, s)
         solution = clarabel.DefaultSolver(P, q, A_c, b, cones, settings).solve()
         if str(solution.status) not in ("Solved", "AlmostSolved"):
             raise ConvergenceError(f"interior point (Clarabel) ended with status {solution.status} "

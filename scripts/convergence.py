@@ -27,6 +27,7 @@ import shlex
 import sys
 import time
 
+import petgran  # noqa: F401  (before numpy and PETSc: one BLAS thread, see petgran/__init__.py)
 import numpy as np
 
 PAIRS = ("P1-P1", "P2-P1", "P2-P1d", "P3-P2d", "P4-P1d")

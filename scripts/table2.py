@@ -14,6 +14,7 @@ import os
 import sys
 import time
 
+import petgran  # noqa: F401  (first: one BLAS thread, see petgran/__init__.py)
 import petsc4py
 
 petsc4py.init(sys.argv[:1])

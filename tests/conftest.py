@@ -12,6 +12,8 @@ import pathlib
 
 import pytest
 
+import petgran  # noqa: F401  (before PETSc loads BLAS: one BLAS thread, see petgran/__init__.py)
+
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 CASES = ROOT / "cases"
 POISEUILLE = CASES / "poiseuille.toml"

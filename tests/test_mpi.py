@@ -77,3 +77,20 @@ def test_serial_then_parallel_solve_in_one_process():
     serial = solve_creeping(case, comm=PETSc.COMM_SELF)
     parallel = solve_creeping(case, comm=WORLD)
     assert relative_difference(parallel.velocity, serial.velocity) <= SOLVER_TOLERANCE
+
+
+def test_parallel_silo_matches_serial(petsc_options):
+    """The creeping silo (Mesh 1, μ = 0.5) under MPI: both runs reach the
+    Fischer–Burmeister tolerance; their velocities differ by what that
+    tolerance allows (the iterates differ with the point ordering)."""
+    from conftest import CASES
+    from petgran import case as cases
+    petsc_options.set("petgran_residual", "fischer_burmeister")
+    petsc_options.set("petgran_tol", 1e-3)
+    case = cases.load(CASES / "silo_creeping.toml", [])
+    parallel = solve_creeping(case, comm=WORLD)
+    serial = solve_creeping(case, comm=PETSc.COMM_SELF)
+    assert parallel.statistics["ranks"] == WORLD.getSize()
+    assert parallel.statistics["fischer_burmeister_residual"] < 1e-3
+    assert serial.statistics["fischer_burmeister_residual"] < 1e-3
+    assert all_ranks_agree(relative_difference(parallel.velocity, serial.velocity) < 1e-2)

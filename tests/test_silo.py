@@ -1,0 +1,134 @@
+"""The creeping silo of §6.4 (Fig. 8) on Mesh 1 and its hard cases: every
+solver agrees with the others, and each hard case either converges within a
+bounded budget or stops early saying why (issue 3, item 6).
+"""
+import functools
+import pathlib
+
+import numpy as np
+import pytest
+
+from petgran import case as cases
+from petgran.creeping import solve_creeping
+from petgran.errors import ConvergenceError
+
+SILO = pathlib.Path(__file__).resolve().parent.parent / "cases" / "silo_creeping.toml"
+FB_TOL = 1e-3
+
+
+def silo(*overrides):
+    return cases.load(SILO, list(overrides))
+
+
+def relative_difference(u, v):
+    return np.abs(u - v).max() / np.abs(v).max()
+
+
+@functools.lru_cache(maxsize=None)
+def interior_point(*overrides, tol=FB_TOL):
+    """The Clarabel baseline (Alg. 3), solved once per session."""
+    from petsc4py import PETSc
+    opts = PETSc.Options()
+    settings = {"petgran_solver": "interior_point", "petgran_residual": "fischer_burmeister"
+                if "rheology.mu=0.0" not in overrides else "alart_curnier", "petgran_tol": str(tol)}
+    for key, value in settings.items():
+        opts.setValue(key, value)
+    try:
+        return solve_creeping(silo(*overrides))
+    finally:
+        for key in settings:
+            opts.delValue(key)
+
+
+def test_mesh_1_has_the_papers_size_and_boundaries():
+    solution = interior_point()
+    vertices = solution.disc.mesh.p.shape[1]
+    assert abs(vertices - 670) / 670 < 0.05
+    assert set(solution.disc.mesh.boundaries) >= {"axis", "wall", "top", "outlet"}
+
+
+@pytest.mark.parametrize("method, tol, agreement", [
+    ("apgd", FB_TOL, 1e-2),
+    ("spg", 1e-2, 5e-2),       # slower methods at the looser tolerance of Table 2's quick run
+    ("pg", 1e-2, 5e-2),
+])
+def test_every_dual_method_matches_the_interior_point_baseline(petsc_options, method, tol, agreement):
+    for key, value in (("petgran_residual", "fischer_burmeister"), ("petgran_tol", tol),
+                       ("petgran_inner_method", method)):
+        petsc_options.set(key, value)
+    dual = solve_creeping(silo())
+    ip = interior_point()
+    assert dual.statistics["fischer_burmeister_residual"] < tol
+    assert ip.statistics["fischer_burmeister_residual"] < FB_TOL
+    assert dual.statistics["fixed_point_iterations"] <= 60
+    # the velocities agree to the size the tolerances allow
+    assert relative_difference(dual.velocity, ip.velocity) < agreement
+    assert np.abs(ip.velocity).max() > 0.1          # the silo does flow
+
+
+def test_anderson_acceleration_saves_fixed_point_iterations(petsc_options):
+    petsc_options.set("petgran_residual", "fischer_burmeister")
+    petsc_options.set("petgran_tol", 1e-2)
+    accelerated = solve_creeping(silo()).statistics["fixed_point_iterations"]
+    petsc_options.set("petgran_anderson_depth", 0)
+    relaxed = solve_creeping(silo()).statistics["fixed_point_iterations"]
+    assert accelerated < relaxed
+
+
+# -- hard cases ----------------------------------------------------------------
+
+def test_nearly_rigid_large_friction_is_solved_by_the_interior_point():
+    """μ = 1: the silo nearly jams (a thin flowing zone at the outlet)."""
+    ip = interior_point("rheology.mu=1.0")
+    assert ip.statistics["fischer_burmeister_residual"] < FB_TOL
+    assert ip.statistics["fixed_point_iterations"] <= 10
+    assert np.abs(ip.velocity).max() < 0.2 * np.abs(interior_point().velocity).max()
+
+
+def test_large_friction_stagnation_is_reported_early(petsc_options):
+    """μ = 1 with the dual solver: the Cadoux map stops contracting; the
+    loop must stop well before -petgran_max_it and name the remedy."""
+    petsc_options.set("petgran_residual", "fischer_burmeister")
+    petsc_options.set("petgran_tol", 1e-2)
+    petsc_options.set("petgran_max_it", 200)
+    with pytest.raises(ConvergenceError, match="stagnated.*interior_point") as info:
+        solve_creeping(silo("rheology.mu=1.0"))
+    iterations = int(str(info.value).split(" after ")[1].split()[0])
+    assert iterations < 100
+
+
+def test_bingham_yield_number_close_to_one(petsc_options):
+    """μ = 0, Bi = 0.95 (Alart–Curnier residual: FB needs μ > 0)."""
+    petsc_options.set("petgran_tol", 1e-4)
+    dual = solve_creeping(silo("rheology.mu=0.0", "rheology.bi=0.95"))
+    ip = interior_point("rheology.mu=0.0", "rheology.bi=0.95", tol=1e-4)
+    assert dual.statistics["alart_curnier_residual"] < 1e-4
+    assert dual.statistics["fixed_point_iterations"] <= 10
+    assert relative_difference(dual.velocity, ip.velocity) < 1e-3
+
+
+def test_high_reynolds_number_scales_the_velocity(petsc_options):
+    """Re = 1000, Bi = 0: the creeping problem is homogeneous, so u scales
+    with Re and the stress does not change — a nearly rigid-plastic limit
+    the solver must meet in the same number of iterations."""
+    petsc_options.set("petgran_residual", "fischer_burmeister")
+    petsc_options.set("petgran_tol", 1e-3)
+    slow = solve_creeping(silo())
+    fast = solve_creeping(silo("rheology.re=1000.0"))
+    assert fast.statistics["fischer_burmeister_residual"] < 1e-3
+    assert abs(fast.statistics["fixed_point_iterations"] - slow.statistics["fixed_point_iterations"]) <= 2
+    assert relative_difference(fast.velocity / 1000.0, slow.velocity) < 1e-2
+
+
+def test_outlet_corner_on_a_refined_mesh(petsc_options):
+    """The velocity gradient is singular at the outlet corner (x = 1, y = 0);
+    on Mesh 2 the dual solver must still converge within its budget."""
+    petsc_options.set("petgran_residual", "fischer_burmeister")
+    petsc_options.set("petgran_tol", 1e-2)
+    petsc_options.set("petgran_max_it", 60)
+    solution = solve_creeping(silo("mesh.vertices=2703"))
+    assert solution.statistics["fischer_burmeister_residual"] < 1e-2
+    # the flow leaves through the outlet: the fastest point is below the floor
+    basis = solution.disc.basis
+    speed = np.hypot(solution.velocity[0::2], solution.velocity[1::2])
+    assert basis.doflocs[1, ::2][np.argmax(speed)] < 0.0
