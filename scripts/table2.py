@@ -1,17 +1,21 @@
 """Table 2 and Fig. 15 of the paper (§6.4) on the creeping silo: time to a
 Fischer–Burmeister tolerance per mesh and solver, beside the paper's figures.
 
-    python scripts/table2.py --out bench [--quick] [--tol 1e-2] [--ref-tol 1e-4]
+    python scripts/table2.py --out bench [--quick] [--tol 1e-2] [--ref-tol 3e-4]
 
-Writes OUT/table2.md, OUT/table2.json and OUT/fig15.png (FB residual against
-wall time) and OUT/work_precision.png (velocity error against wall time).
-Velocity errors are against a run of the default solver at --ref-tol; every
-solver runs in the same process, one after the other, on the same machine.
+Writes OUT/table2.md, OUT/table2.json, OUT/fig15.png (FB residual against
+wall time) and OUT/work_precision.png (velocity error against wall time,
+each solver at the tolerances --sweep).  Velocity errors are against the
+interior-point solver at --ref-tol (an independent method); every solver
+runs in the same process, one after the other, on the same machine; the
+default solver also runs under ``mpiexec -n 2`` for the parallel speed-up.
 """
 import argparse
 import json
 import os
+import subprocess
 import sys
+import tempfile
 import time
 
 import petgran  # noqa: F401  (first: one BLAS thread, see petgran/__init__.py)
@@ -31,6 +35,7 @@ PAPER = {"mosek": (71, 116, 564, 6281), "mosek_its": (100, 29, 23, 17),
          "spg": (13, 69, 144, 1098), "spg_its": (88, 79, 33, 47)}
 SOLVERS = {
     "apgd (default)": {},
+    "apgd, CG + BoomerAMG": {"petgran_A_ksp_type": "cg", "petgran_A_pc_type": "hypre"},
     "spg": {"petgran_inner_method": "spg"},
     "pg": {"petgran_inner_method": "pg"},
     "interior point (Clarabel)": {"petgran_solver": "interior_point"},
@@ -72,23 +77,32 @@ def main():
     parser.add_argument("--out", default="bench")
     parser.add_argument("--quick", action="store_true", help="the two coarsest meshes only")
     parser.add_argument("--tol", type=float, default=1e-2, help="FB tolerance (max over points)")
-    parser.add_argument("--ref-tol", type=float, default=1e-4, help="FB tolerance of the reference")
+    parser.add_argument("--ref-tol", type=float, default=3e-4, help="FB tolerance of the interior-point reference")
     parser.add_argument("--max-it", type=int, default=2000)
+    parser.add_argument("--sweep", type=float, nargs="*", default=[1e-1, 1e-3],
+                        help="extra tolerances for the work-precision plot (default and interior point)")
+    parser.add_argument("--ranks", type=int, default=2, help="MPI ranks of the parallel run (0: none)")
     args = parser.parse_args()
     os.makedirs(args.out, exist_ok=True)
     rows = []
     for index, vertices in enumerate(MESHES[:2] if args.quick else MESHES):
         case = cases.load("cases/silo_creeping.toml", [f"mesh.vertices={vertices}"])
         common = {"petgran_residual": "fischer_burmeister", "petgran_max_it": str(args.max_it)}
-        ref, _ = solve(case, dict(common, petgran_tol=str(args.ref_tol)))
+        ref, ref_seconds = solve(case, dict(common, petgran_tol=str(args.ref_tol),
+                                            petgran_solver="interior_point"))
+        print(f"mesh {index + 1}: reference (interior point, FB < {args.ref_tol:g}) in {ref_seconds:.1f} s",
+              flush=True)
         scale = np.abs(ref.velocity).max()
         linear = linear_solve_time(case)
-        for name, settings in SOLVERS.items():
+        runs = [(name, settings, args.tol) for name, settings in SOLVERS.items()]
+        runs += [(name, SOLVERS[name], tol) for tol in args.sweep
+                 for name in ("apgd (default)", "interior point (Clarabel)")]
+        for name, settings, tol in runs:
             row = {"mesh": index + 1, "vertices": ref.disc.mesh.p.shape[1],
                    "velocity_dofs": ref.disc.basis.N, "constraint_points": ref.disc.n_points,
-                   "solver": name, "linear_solve_seconds": linear}
+                   "solver": name, "tol": tol, "linear_solve_seconds": linear}
             try:
-                sol, seconds = solve(case, dict(common, petgran_tol=str(args.tol), **settings))
+                sol, seconds = solve(case, dict(common, petgran_tol=str(tol), **settings))
             except ConvergenceError as err:
                 row.update(status=f"not converged: {err}")
                 rows.append(row)
@@ -100,38 +114,75 @@ def main():
                        velocity_error=float(np.abs(sol.velocity - ref.velocity).max() / scale),
                        ratio_to_linear_solve=seconds / linear, history=st["history"])
             rows.append(row)
-            print(f"mesh {index + 1} ({row['vertices']} vertices) {name:28s} {seconds:8.2f} s "
+            print(f"mesh {index + 1} ({row['vertices']} vertices) {name:28s} FB < {tol:g} {seconds:8.2f} s "
                   f"its {row['fixed_point_iterations']:4d} products {row['delassus_products']:6d} "
                   f"FB {row['fb_residual']:.1e} velocity error {row['velocity_error']:.1e}", flush=True)
+        if args.ranks > 1:
+            rows.append(parallel_row(args, vertices, rows[-len(runs)], ref, scale))
     write(args, rows)
+
+
+def parallel_row(args, vertices, serial, ref, scale):
+    """The default solver under mpiexec, through the command line."""
+    import meshio
+    out = tempfile.mkdtemp(prefix="petgran-table2-")
+    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
+    command = ["mpiexec", "-n", str(args.ranks), os.path.join(os.path.dirname(sys.executable), "petgran"),
+               "run", "cases/silo_creeping.toml", "--set", f"mesh.vertices={vertices}", "--out", out,
+               "-petgran_residual", "fischer_burmeister", "-petgran_tol", str(args.tol),
+               "-petgran_max_it", str(args.max_it)]
+    row = {k: serial[k] for k in ("mesh", "vertices", "velocity_dofs", "constraint_points",
+                                  "linear_solve_seconds")}
+    row.update(solver=f"apgd (default), mpiexec -n {args.ranks}", tol=args.tol)
+    done = subprocess.run(command, env=env, capture_output=True, text=True)
+    if done.returncode != 0:
+        row.update(status=f"failed: {done.stderr.strip().splitlines()[-1] if done.stderr else done.returncode}")
+        return row
+    with open(os.path.join(out, "summary.json")) as handle:
+        summary = json.load(handle)
+    velocity = meshio.read(os.path.join(out, "fields.xdmf")).point_data["velocity"]
+    st = summary["solver"]
+    seconds = sum(summary["timings"].values())      # assembly + setup + solve, as serial
+    row.update(status="ok", seconds=seconds, fixed_point_iterations=st["fixed_point_iterations"],
+               inner_iterations=st["inner_iterations"], delassus_products=st["delassus_products"],
+               fb_residual=st["fischer_burmeister_residual"],
+               velocity_error=float(np.abs(velocity - fem.vertex_velocity(ref.disc, ref.velocity)).max() / scale),
+               ratio_to_linear_solve=seconds / serial["linear_solve_seconds"],
+               speedup=serial["seconds"] / seconds if serial.get("status") == "ok" else None,
+               history=st["history"])
+    print(f"mesh {row['mesh']} {row['solver']:28s} {seconds:8.2f} s speed-up {row['speedup']}", flush=True)
+    return row
 
 
 def write(args, rows):
     info = machine()
     with open(os.path.join(args.out, "table2.json"), "w") as handle:
-        json.dump({"machine": info, "tol": args.tol, "ref_tol": args.ref_tol, "rows": rows}, handle, indent=1)
-    lines = [f"# Table 2: creeping silo, P2-P1d, mu = 0.5, Re = 1, Bi = 0 (§6.4)", "",
-             f"Machine: {info['cpu']}, {info['cores']} cores ({info['node']}), one MPI rank.  "
-             f"Stopping test: Fischer-Burmeister residual (max over points, stress units) "
-             f"< {args.tol:g}; velocity error: max-norm, relative to a default-solver run at "
-             f"FB < {args.ref_tol:g}.  Paper: 4-core Xeon W3520 (2009), Rheolef + MOSEK.", "",
-             "| mesh | vertices | velocity dofs | points | solver | s | fixed-point its | inner its "
+        json.dump({"machine": info, "tol": args.tol, "ref_tol": args.ref_tol, "command": " ".join(sys.argv),
+                   "rows": rows}, handle, indent=1)
+    lines = ["# Table 2: creeping silo, P2-P1d, mu = 0.5, Re = 1, Bi = 0 (§6.4)", "",
+             f"Machine: {info['cpu']}, {info['cores']} cores ({info['node']}); one process unless "
+             f"the solver says mpiexec.  Command: `{' '.join(sys.argv)}`.  "
+             "Stopping test: Fischer-Burmeister residual (max over points, stress units) below the "
+             "FB tol column.  Velocity error: max-norm, relative, against the interior-point solver at "
+             f"FB < {args.ref_tol:g}.  Seconds: assembly + set-up + solve.  One linear solve: the "
+             "default velocity solver (CHOLMOD Cholesky) on the same A, factorisation included.  "
+             "Paper: 4-core Xeon W3520 (2009), Rheolef + MOSEK, tolerance not stated.", "",
+             "| mesh | vertices | velocity dofs | points | solver | FB tol | s | fixed-point its | inner its "
              "| Delassus products | FB residual | velocity error | one linear solve (s) | s / linear solve "
-             "| paper SPG s (its) | paper MOSEK s (its) |",
-             "|" + "---|" * 15]
+             "| MPI speed-up | paper SPG s (its) | paper MOSEK s (its) |",
+             "|" + "---|" * 17]
     for r in rows:
         m = r["mesh"] - 1
-        paper = (f"{PAPER['spg'][m]} ({PAPER['spg_its'][m]})", f"{PAPER['mosek'][m]} ({PAPER['mosek_its'][m]})")
+        paper = f"{PAPER['spg'][m]} ({PAPER['spg_its'][m]}) | {PAPER['mosek'][m]} ({PAPER['mosek_its'][m]})"
+        head = (f"| {r['mesh']} | {r['vertices']} | {r['velocity_dofs']} | {r['constraint_points']} "
+                f"| {r['solver']} | {r['tol']:g} ")
         if r["status"] != "ok":
-            lines.append(f"| {r['mesh']} | {r['vertices']} | {r['velocity_dofs']} | {r['constraint_points']} "
-                         f"| {r['solver']} | {r['status'][:60]} | | | | | | {r['linear_solve_seconds']:.2f} | "
-                         f"| {paper[0]} | {paper[1]} |")
+            lines.append(head + f"| {r['status'][:80]} | | | | | | {r['linear_solve_seconds']:.2f} | | | {paper} |")
             continue
-        lines.append(f"| {r['mesh']} | {r['vertices']} | {r['velocity_dofs']} | {r['constraint_points']} "
-                     f"| {r['solver']} | {r['seconds']:.2f} | {r['fixed_point_iterations']} "
-                     f"| {r['inner_iterations']} | {r['delassus_products']} | {r['fb_residual']:.1e} "
-                     f"| {r['velocity_error']:.1e} | {r['linear_solve_seconds']:.2f} "
-                     f"| {r['ratio_to_linear_solve']:.0f} | {paper[0]} | {paper[1]} |")
+        speedup = f"{r['speedup']:.2f}" if r.get("speedup") else ""
+        lines.append(head + f"| {r['seconds']:.2f} | {r['fixed_point_iterations']} | {r['inner_iterations']} "
+                     f"| {r['delassus_products']} | {r['fb_residual']:.1e} | {r['velocity_error']:.1e} "
+                     f"| {r['linear_solve_seconds']:.2f} | {r['ratio_to_linear_solve']:.0f} | {speedup} | {paper} |")
     with open(os.path.join(args.out, "table2.md"), "w") as handle:
         handle.write("\n".join(lines) + "\n")
     print("\n".join(lines))
@@ -146,28 +197,29 @@ def plot(args, rows, info):
     meshes_run = sorted({r["mesh"] for r in ok})[:2]
     fig, axes = plt.subplots(1, len(meshes_run), figsize=(6 * len(meshes_run), 4.5), squeeze=False)
     for ax, m in zip(axes[0], meshes_run):
-        for r in (r for r in ok if r["mesh"] == m):
-            t = [h[1] for h in r["history"]]
-            res = [h[2] for h in r["history"]]
-            ax.semilogy(t, res, marker=".", label=r["solver"])
+        for r in (r for r in ok if r["mesh"] == m and r["tol"] == args.tol):
+            ax.semilogy([h[1] for h in r["history"]], [h[2] for h in r["history"]], marker=".",
+                        label=r["solver"])
         ax.set(title=f"Mesh {m}", xlabel="wall time of the fixed point (s)",
                ylabel="Fischer-Burmeister residual (max over points)")
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend()
-    fig.suptitle(f"Fig. 15 (creeping silo): {info['cpu']}")
+        ax.legend(fontsize=8)
+    fig.suptitle(f"Fig. 15 (creeping silo): {info['cpu']}, {info['cores']} cores")
     fig.tight_layout()
     fig.savefig(os.path.join(args.out, "fig15.png"), dpi=110)
-    fig, ax = plt.subplots(figsize=(6, 4.5))
-    for name in SOLVERS:
-        pts = [(r["seconds"], r["velocity_error"], r["mesh"]) for r in ok if r["solver"] == name]
-        if pts:
-            ax.loglog([p[0] for p in pts], [max(p[1], 1e-16) for p in pts], marker="o", label=name)
+    fig, ax = plt.subplots(figsize=(7, 5))
+    for m in sorted({r["mesh"] for r in ok}):
+        for name in sorted({r["solver"] for r in ok if r["mesh"] == m}):
+            pts = sorted((r["seconds"], max(r["velocity_error"], 1e-16), r["tol"])
+                         for r in ok if r["mesh"] == m and r["solver"] == name)
+            line, = ax.loglog([p[0] for p in pts], [p[1] for p in pts], marker="o",
+                              linestyle="-" if m == 1 else "--", label=f"Mesh {m}: {name}")
             for p in pts:
-                ax.annotate(f"M{p[2]}", (p[0], max(p[1], 1e-16)))
+                ax.annotate(f"{p[2]:g}", (p[0], p[1]), fontsize=7, color=line.get_color())
     ax.set(xlabel="wall time (s)", ylabel="relative velocity error (max norm)",
-           title=f"Work-precision, FB < {args.tol:g}")
+           title=f"Work-precision (labels: FB tolerance): {info['cpu']}")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend()
+    ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(os.path.join(args.out, "work_precision.png"), dpi=110)
 
