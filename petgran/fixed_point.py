@@ -13,10 +13,9 @@ Options (prefix ``petgran_``): ``-petgran_tol``, ``-petgran_max_it``,
 :class:`ConvergenceError` saying how far it got.
 """
 import time
-
-import numpy as np
 from dataclasses import dataclass, field
 
+import numpy as np
 from petsc4py import PETSc
 
 from . import options
@@ -71,19 +70,57 @@ class FixedPointStats:
     converged: bool = False
 
 
+class Progress:
+    """Outer-loop bookkeeping shared by the dual loop and Alg. 3: the
+    tolerance, iteration budget, monitor, history and stagnation test
+    (options -petgran_tol, _max_it, _monitor, _stagnation, _residual)."""
+
+    def __init__(self, name):
+        self.name = name
+        self.tol = options.get_real(PREFIX, "tol", DEFAULT_TOL, "tolerance on the stopping residual "
+                                    "(-petgran_residual), stress units, max over points")
+        self.max_it = options.get_int(PREFIX, "max_it", DEFAULT_MAX_IT, "maximum fixed-point iterations")
+        self.monitor = options.get_bool(PREFIX, "monitor", False, "print the fixed-point residual")
+        self.window = options.get_int(PREFIX, "stagnation", DEFAULT_STAGNATION, "stop after this many "
+                                      "iterations without a 10% gain on the best residual (0: never)")
+        self.stats = FixedPointStats(residual_kind=stopping_residual())
+        self.start = time.perf_counter()
+        self.best, self.best_it, self.stagnated = float("inf"), 0, False
+
+    def done(self, it, residual):
+        """Record iteration it; True when the loop must end (converged,
+        out of budget or stagnated)."""
+        stats = self.stats
+        stats.iterations, stats.residual = it, residual
+        stats.history.append((it, time.perf_counter() - self.start, residual))
+        if self.monitor:
+            PETSc.Sys.Print(f"  {it:3d} petgran {self.name}: {stats.residual_kind} residual {residual:.6e}")
+        if residual < self.tol:
+            stats.converged = True
+            return True
+        if residual < STAGNATION_GAIN * self.best:
+            self.best, self.best_it = residual, it
+        self.stagnated = self.window > 0 and it - self.best_it >= self.window
+        return it == self.max_it or self.stagnated
+
+    def fail(self, detail, advice):
+        """The ConvergenceError of a loop that ended above its tolerance."""
+        stats = self.stats
+        if self.stagnated:
+            advice = (f"stagnated: no 10% gain on the best residual {self.best:.3e} (iteration "
+                      f"{self.best_it}) in {self.window} iterations; {advice}")
+        return ConvergenceError(
+            f"{self.name} did not converge: {stats.residual_kind} residual {stats.residual:.3e} > "
+            f"tolerance {self.tol:.1e} after {stats.iterations} iterations{detail}; {advice}")
+
+
 def solve_dual(W, w, lam, law, tao, context):
     """Solve (36) for λ in place (initial guess on entry).  Returns the
     stats and the final γ (a new Vec)."""
-    tol = options.get_real(PREFIX, "tol", DEFAULT_TOL,
-                           "tolerance on the stopping residual (-petgran_residual), stress units, max over points")
-    max_it = options.get_int(PREFIX, "max_it", DEFAULT_MAX_IT, "maximum fixed-point iterations")
-    monitor = options.get_bool(PREFIX, "monitor", False, "print the fixed-point residual")
+    progress = Progress("fixed point")
     mixing = shift_mixing(law.comm)
     inner_factor = options.get_real(PREFIX, "inner_factor", DEFAULT_INNER_FACTOR,
                                     "inner tolerance = factor * max(tol, min(outer residual, 1))")
-    window = options.get_int(PREFIX, "stagnation", DEFAULT_STAGNATION,
-                             "stop after this many iterations without a 10% gain on the best residual (0: never)")
-    kind = stopping_residual()
     options.set_default("petgran_inner_tao_max_it", str(DEFAULT_INNER_MAX_IT))
     tao.setSolution(lam)
     tao.setFromOptions()
@@ -95,45 +132,28 @@ def solve_dual(W, w, lam, law, tao, context):
         W.mult(lam, Wlam)
     else:
         Wlam.set(0.0)
-    stats, start = FixedPointStats(residual_kind=kind), time.perf_counter()
+    stats, kind = progress.stats, progress.stats.residual_kind
     inner_reason = None
     shift = None
-    best, best_it, stagnated = float("inf"), 0, False
-    for it in range(max_it + 1):
+    for it in range(progress.max_it + 1):
         gamma.waxpy(1.0, Wlam, w)
         residual = law.residual(kind, lam, gamma)
-        stats.iterations, stats.residual = it, residual
-        stats.history.append((it, time.perf_counter() - start, residual))
-        if monitor:
-            PETSc.Sys.Print(f"  {it:3d} petgran fixed point: {kind} residual {residual:.6e}")
-        if residual < tol:
-            stats.converged = True
-            break
-        if residual < STAGNATION_GAIN * best:
-            best, best_it = residual, it
-        stagnated = window > 0 and it - best_it >= window
-        if it == max_it or stagnated:
+        if progress.done(it, residual):
             break
         if it == 0 and cold:
             shift = np.zeros_like(law.shift(gamma))   # s_0 = 0: a true pair (s_0, G(s_0)) next
         else:
             shift = mixing.update(shift, law.shift(gamma))
         context.prepare(w, Wlam, shift, mixing.omega)
-        inner_tol = inner_factor * max(tol, min(residual, 1.0))
-        tao.setTolerances(gatol=inner_tol)
+        tao.setTolerances(gatol=inner_factor * max(progress.tol, min(residual, 1.0)))
         tao.solve()
         stats.inner_iterations += tao.getIterationNumber()
         inner_reason = tao.getConvergedReason()
     if not stats.converged:
         last = options.reason_name(Reason, inner_reason) if inner_reason is not None else "none"
-        if stagnated:
-            why = (f"stagnated: no 10% gain on the best residual {best:.3e} (iteration {best_it}) in "
-                   f"{window} iterations; nearly rigid flows (large mu) converge with "
-                   f"-petgran_solver interior_point")
-        else:
-            why = "raise -petgran_max_it or -petgran_inner_tao_max_it, or try another -petgran_inner_method"
-        raise ConvergenceError(
-            f"fixed point did not converge: {kind} residual {stats.residual:.3e} > tolerance "
-            f"{tol:.1e} after {stats.iterations} iterations (last inner solve: {last}); {why}")
+        raise progress.fail(f" (last inner solve: {last})",
+                            "nearly rigid flows (large mu) converge with -petgran_solver interior_point"
+                            if progress.stagnated else "raise -petgran_max_it or -petgran_inner_tao_max_it, "
+                            "or try another -petgran_inner_method")
     Wlam.destroy()
     return stats, gamma

@@ -11,7 +11,6 @@ unlike the dual SOCP of §4.4.2), and the Bi term through auxiliary t_q ≥
 ‖(Hu + k)_T,q‖.  λ is read off the conic duals: A u = l + Hᵀλ (35a).
 Serial only (Clarabel is a shared-memory solver).
 """
-import time
 
 import clarabel
 import numpy as np
@@ -73,15 +72,14 @@ def _stress(z, n_q, s, mu, bi):
 def solve_primal(A, H, l, k, law, mu, bi):
     """Alg. 3: s ← μ‖γ_T‖, u ← argmin of (39)/(42) at s, until the
     Alart–Curnier residual of (λ, γ) is below -petgran_tol."""
-    from .fixed_point import DEFAULT_MAX_IT, DEFAULT_TOL, FixedPointStats, shift_mixing, stopping_residual
+    from .fixed_point import Progress, shift_mixing
     if np.ndim(mu) or np.ndim(bi):
         raise InputError("the interior-point baseline needs a uniform mu and bi")
-    tol = options.get_real("petgran_", "tol", DEFAULT_TOL, "tolerance on the fixed-point residual")
-    max_it = options.get_int("petgran_", "max_it", DEFAULT_MAX_IT, "maximum fixed-point iterations")
+    progress = Progress("interior-point fixed point")
     mixing = shift_mixing(law.comm)
-    kind = stopping_residual()
+    kind = progress.stats.residual_kind
     verbose = options.get_bool(PREFIX, "verbose", False, "print Clarabel's iterations")
-    gap = options.get_real(PREFIX, "tol_gap", 1e-10, "Clarabel relative and absolute gap tolerance")
+    gap = options.get_real(PREFIX, "tol_gap", 1e-8, "Clarabel relative and absolute gap and feasibility tolerance")
     settings = clarabel.DefaultSettings()
     settings.verbose = verbose
     settings.tol_gap_rel = settings.tol_gap_abs = gap
@@ -89,19 +87,12 @@ def solve_primal(A, H, l, k, law, mu, bi):
     n_q = law.n
     s = H.shape[0] // n_q
     gamma = k.copy()
-    stats, start = FixedPointStats(residual_kind=kind), time.perf_counter()
+    stats = progress.stats
     shift = np.zeros(n_q)
     lam = np.zeros((n_q, s))
     ip_iterations = 0
-    for it in range(max_it + 1):
-        if it > 0:
-            residual = law.residual(kind, lam.ravel(), gamma)
-            stats.iterations, stats.residual = it, residual
-            stats.history.append((it, time.perf_counter() - start, residual))
-            if residual < tol:
-                stats.converged = True
-                break
-        if it == max_it:
+    for it in range(progress.max_it + 1):
+        if it > 0 and progress.done(it, law.residual(kind, lam.ravel(), gamma)):
             break
         P, q, A_c, b, cones = _primal_socp(A, H, l, k, shift, mu, bi, s)
         solution = clarabel.DefaultSolver(P, q, A_c, b, cones, settings).solve()
@@ -115,7 +106,6 @@ def solve_primal(A, H, l, k, law, mu, bi):
         target = mu * np.linalg.norm(gamma.reshape(n_q, s)[:, 1:], axis=1)
         shift = mixing.update(shift, target)
     if not stats.converged:
-        raise ConvergenceError(f"interior-point fixed point did not converge: residual {stats.residual:.3e} "
-                               f"> tolerance {tol:.1e} after {stats.iterations} iterations")
+        raise progress.fail("", "raise -petgran_max_it or loosen -petgran_tol")
     stats.inner_iterations = ip_iterations
     return stats, u, lam, gamma

@@ -1,12 +1,13 @@
 """Table 2 and Fig. 15 of the paper (§6.4) on the creeping silo: time to a
 Fischer–Burmeister tolerance per mesh and solver, beside the paper's figures.
 
-    python scripts/table2.py --out bench [--quick] [--tol 1e-2] [--ref-tol 3e-4]
+    python scripts/table2.py --out bench [--quick] [--tol 1e-2] [--ref-tol 1e-4] [--meshes 1 2] [--append]
 
 Writes OUT/table2.md, OUT/table2.json, OUT/fig15.png (FB residual against
 wall time) and OUT/work_precision.png (velocity error against wall time,
 each solver at the tolerances --sweep).  Velocity errors are against the
-interior-point solver at --ref-tol (an independent method); every solver
+--ref-solver (interior point by default: an independent method) at
+--ref-tol, stagnation test off; every solver
 runs in the same process, one after the other, on the same machine; the
 default solver also runs under ``mpiexec -n 2`` for the parallel speed-up.
 """
@@ -76,22 +77,32 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="bench")
     parser.add_argument("--quick", action="store_true", help="the two coarsest meshes only")
+    parser.add_argument("--meshes", type=int, nargs="*", help="mesh numbers to run (default: all, or 1 2)")
+    parser.add_argument("--ref-solver", default="interior_point", choices=("interior_point", "projected_gradient"),
+                        help="solver of the reference run")
+    parser.add_argument("--append", action="store_true",
+                        help="keep the rows of other meshes already in OUT/table2.json")
     parser.add_argument("--tol", type=float, default=1e-2, help="FB tolerance (max over points)")
-    parser.add_argument("--ref-tol", type=float, default=3e-4, help="FB tolerance of the interior-point reference")
+    parser.add_argument("--ref-tol", type=float, default=1e-4, help="FB tolerance of the reference run")
     parser.add_argument("--max-it", type=int, default=2000)
     parser.add_argument("--sweep", type=float, nargs="*", default=[1e-1, 1e-3],
                         help="extra tolerances for the work-precision plot (default and interior point)")
     parser.add_argument("--ranks", type=int, default=2, help="MPI ranks of the parallel run (0: none)")
     args = parser.parse_args()
     os.makedirs(args.out, exist_ok=True)
+    numbers = args.meshes or ((1, 2) if args.quick else (1, 2, 3, 4))
     rows = []
-    for index, vertices in enumerate(MESHES[:2] if args.quick else MESHES):
+    if args.append and os.path.exists(os.path.join(args.out, "table2.json")):
+        with open(os.path.join(args.out, "table2.json")) as handle:
+            rows = [r for r in json.load(handle)["rows"] if r["mesh"] not in numbers]
+    for index, vertices in ((n - 1, MESHES[n - 1]) for n in numbers):
         case = cases.load("cases/silo_creeping.toml", [f"mesh.vertices={vertices}"])
         common = {"petgran_residual": "fischer_burmeister", "petgran_max_it": str(args.max_it)}
-        ref, ref_seconds = solve(case, dict(common, petgran_tol=str(args.ref_tol),
-                                            petgran_solver="interior_point"))
-        print(f"mesh {index + 1}: reference (interior point, FB < {args.ref_tol:g}) in {ref_seconds:.1f} s",
+        ref, ref_seconds = solve(case, dict(common, petgran_tol=str(args.ref_tol), petgran_stagnation="0",
+                                            petgran_solver=args.ref_solver))
+        print(f"mesh {index + 1}: reference ({args.ref_solver}, FB < {args.ref_tol:g}) in {ref_seconds:.1f} s",
               flush=True)
+        reference = f"{args.ref_solver.replace('_', ' ')}, FB < {args.ref_tol:g}"
         scale = np.abs(ref.velocity).max()
         linear = linear_solve_time(case)
         runs = [(name, settings, args.tol) for name, settings in SOLVERS.items()]
@@ -100,7 +111,7 @@ def main():
         for name, settings, tol in runs:
             row = {"mesh": index + 1, "vertices": ref.disc.mesh.p.shape[1],
                    "velocity_dofs": ref.disc.basis.N, "constraint_points": ref.disc.n_points,
-                   "solver": name, "tol": tol, "linear_solve_seconds": linear}
+                   "solver": name, "tol": tol, "linear_solve_seconds": linear, "reference": reference}
             try:
                 sol, seconds = solve(case, dict(common, petgran_tol=str(tol), **settings))
             except ConvergenceError as err:
@@ -132,7 +143,7 @@ def parallel_row(args, vertices, serial, ref, scale):
                "-petgran_residual", "fischer_burmeister", "-petgran_tol", str(args.tol),
                "-petgran_max_it", str(args.max_it)]
     row = {k: serial[k] for k in ("mesh", "vertices", "velocity_dofs", "constraint_points",
-                                  "linear_solve_seconds")}
+                                  "linear_solve_seconds", "reference")}
     row.update(solver=f"apgd (default), mpiexec -n {args.ranks}", tol=args.tol)
     done = subprocess.run(command, env=env, capture_output=True, text=True)
     if done.returncode != 0:
@@ -157,32 +168,34 @@ def parallel_row(args, vertices, serial, ref, scale):
 def write(args, rows):
     info = machine()
     with open(os.path.join(args.out, "table2.json"), "w") as handle:
-        json.dump({"machine": info, "tol": args.tol, "ref_tol": args.ref_tol, "command": " ".join(sys.argv),
-                   "rows": rows}, handle, indent=1)
+        json.dump({"machine": info, "tol": args.tol, "rows": rows}, handle, indent=1,
+                  default=lambda value: value.item())      # numpy scalars
     lines = ["# Table 2: creeping silo, P2-P1d, mu = 0.5, Re = 1, Bi = 0 (§6.4)", "",
              f"Machine: {info['cpu']}, {info['cores']} cores ({info['node']}); one process unless "
-             f"the solver says mpiexec.  Command: `{' '.join(sys.argv)}`.  "
+             "the solver says mpiexec.  Command: `make bench-table2` (`scripts/table2.py`).  "
              "Stopping test: Fischer-Burmeister residual (max over points, stress units) below the "
-             "FB tol column.  Velocity error: max-norm, relative, against the interior-point solver at "
-             f"FB < {args.ref_tol:g}.  Seconds: assembly + set-up + solve.  One linear solve: the "
+             "FB tol column.  Velocity error: max-norm, relative, against the reference run of the "
+             "last column.  Seconds: assembly + set-up + solve.  One linear solve: the "
              "default velocity solver (CHOLMOD Cholesky) on the same A, factorisation included.  "
              "Paper: 4-core Xeon W3520 (2009), Rheolef + MOSEK, tolerance not stated.", "",
              "| mesh | vertices | velocity dofs | points | solver | FB tol | s | fixed-point its | inner its "
              "| Delassus products | FB residual | velocity error | one linear solve (s) | s / linear solve "
-             "| MPI speed-up | paper SPG s (its) | paper MOSEK s (its) |",
-             "|" + "---|" * 17]
+             "| MPI speed-up | paper SPG s (its) | paper MOSEK s (its) | reference |",
+             "|" + "---|" * 18]
     for r in rows:
         m = r["mesh"] - 1
         paper = f"{PAPER['spg'][m]} ({PAPER['spg_its'][m]}) | {PAPER['mosek'][m]} ({PAPER['mosek_its'][m]})"
         head = (f"| {r['mesh']} | {r['vertices']} | {r['velocity_dofs']} | {r['constraint_points']} "
                 f"| {r['solver']} | {r['tol']:g} ")
         if r["status"] != "ok":
-            lines.append(head + f"| {r['status'][:80]} | | | | | | {r['linear_solve_seconds']:.2f} | | | {paper} |")
+            lines.append(head + f"| {r['status'][:80]} | | | | | | {r['linear_solve_seconds']:.2f} | | "
+                         f"| {paper} | {r['reference']} |")
             continue
         speedup = f"{r['speedup']:.2f}" if r.get("speedup") else ""
         lines.append(head + f"| {r['seconds']:.2f} | {r['fixed_point_iterations']} | {r['inner_iterations']} "
                      f"| {r['delassus_products']} | {r['fb_residual']:.1e} | {r['velocity_error']:.1e} "
-                     f"| {r['linear_solve_seconds']:.2f} | {r['ratio_to_linear_solve']:.0f} | {speedup} | {paper} |")
+                     f"| {r['linear_solve_seconds']:.2f} | {r['ratio_to_linear_solve']:.0f} | {speedup} | {paper} "
+                     f"| {r['reference']} |")
     with open(os.path.join(args.out, "table2.md"), "w") as handle:
         handle.write("\n".join(lines) + "\n")
     print("\n".join(lines))
