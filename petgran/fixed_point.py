@@ -3,14 +3,16 @@
 Loop: γ = Wλ + w; stop if the residual (f_AC or FB) < tol; s ← G(s) =
 μ‖γ_T‖ mixed by :mod:`anderson` (relaxation ω = 0.5 turns the oscillating
 iterates of the silo into steady convergence, Anderson depth 5 nearly
-halves their number); λ ← argmin of
-the SOCQP (37/43) at s (TAO inner solver, warm-started from the previous λ,
-with the adaptive inner tolerance of So-bogus: 0.1·max(tol, min(r, 1))).
+halves their number); λ ← argmin of the SOCQP (37/43) at s (TAO inner
+solver, warm-started from the previous λ, with the adaptive inner
+tolerance of So-bogus: 0.1·max(tol, min(r, 1))).
 
 Options (prefix ``petgran_``): ``-petgran_tol``, ``-petgran_max_it``,
-``-petgran_relaxation`` (ω), ``-petgran_anderson_depth``, ``-petgran_residual``,
-``-petgran_monitor``.  A loop that ends above its tolerance raises
-:class:`ConvergenceError` saying how far it got.
+``-petgran_residual``, ``-petgran_monitor``, ``-petgran_stagnation`` (shared
+with Alg. 3 through :class:`Progress`), ``-petgran_relaxation`` (ω),
+``-petgran_anderson_depth``, ``-petgran_inner_factor``.  A loop that ends
+above its tolerance raises :class:`ConvergenceError` saying how far it got
+and why it stopped.
 """
 import time
 from dataclasses import dataclass, field
@@ -83,6 +85,9 @@ class Progress:
         self.monitor = options.get_bool(PREFIX, "monitor", False, "print the fixed-point residual")
         self.window = options.get_int(PREFIX, "stagnation", DEFAULT_STAGNATION, "stop after this many "
                                       "iterations without a 10% gain on the best residual (0: never)")
+        if not self.tol > 0 or self.max_it < 0 or self.window < 0:
+            raise InputError(f"need -petgran_tol > 0, -petgran_max_it >= 0 and -petgran_stagnation >= 0, got "
+                             f"{self.tol:g}, {self.max_it}, {self.window}")
         self.stats = FixedPointStats(residual_kind=stopping_residual())
         self.start = time.perf_counter()
         self.best, self.best_it, self.stagnated = float("inf"), 0, False
@@ -121,6 +126,8 @@ def solve_dual(W, w, lam, law, tao, context):
     mixing = shift_mixing(law.comm)
     inner_factor = options.get_real(PREFIX, "inner_factor", DEFAULT_INNER_FACTOR,
                                     "inner tolerance = factor * max(tol, min(outer residual, 1))")
+    if not inner_factor > 0:
+        raise InputError(f"-petgran_inner_factor must be positive, got {inner_factor:g}")
     options.set_default("petgran_inner_tao_max_it", str(DEFAULT_INNER_MAX_IT))
     tao.setSolution(lam)
     tao.setFromOptions()

@@ -71,7 +71,7 @@ def _stress(z, n_q, s, mu, bi):
 
 def solve_primal(A, H, l, k, law, mu, bi):
     """Alg. 3: s ← μ‖γ_T‖, u ← argmin of (39)/(42) at s, until the
-    Alart–Curnier residual of (λ, γ) is below -petgran_tol."""
+    stopping residual (-petgran_residual) of (λ, γ) is below -petgran_tol."""
     from .fixed_point import Progress, shift_mixing
     if np.ndim(mu) or np.ndim(bi):
         raise InputError("the interior-point baseline needs a uniform mu and bi")
