@@ -80,6 +80,7 @@ def main():
     parser.add_argument("--meshes", type=int, nargs="*", help="mesh numbers to run (default: all, or 1 2)")
     parser.add_argument("--ref-solver", default="interior_point", choices=("interior_point", "projected_gradient"),
                         help="solver of the reference run")
+    parser.add_argument("--solvers", nargs="*", choices=tuple(SOLVERS), help="solvers to run (default: all)")
     parser.add_argument("--append", action="store_true",
                         help="keep the rows of other meshes already in OUT/table2.json")
     parser.add_argument("--tol", type=float, default=1e-2, help="FB tolerance (max over points)")
@@ -105,9 +106,10 @@ def main():
         reference = f"{args.ref_solver.replace('_', ' ')}, FB < {args.ref_tol:g}"
         scale = np.abs(ref.velocity).max()
         linear = linear_solve_time(case)
-        runs = [(name, settings, args.tol) for name, settings in SOLVERS.items()]
+        chosen = args.solvers or tuple(SOLVERS)
+        runs = [(name, SOLVERS[name], args.tol) for name in chosen]
         runs += [(name, SOLVERS[name], tol) for tol in args.sweep
-                 for name in ("apgd (default)", "interior point (Clarabel)")]
+                 for name in ("apgd (default)", "interior point (Clarabel)") if name in chosen]
         for name, settings, tol in runs:
             row = {"mesh": index + 1, "vertices": ref.disc.mesh.p.shape[1],
                    "velocity_dofs": ref.disc.basis.N, "constraint_points": ref.disc.n_points,
@@ -128,8 +130,10 @@ def main():
             print(f"mesh {index + 1} ({row['vertices']} vertices) {name:28s} FB < {tol:g} {seconds:8.2f} s "
                   f"its {row['fixed_point_iterations']:4d} products {row['delassus_products']:6d} "
                   f"FB {row['fb_residual']:.1e} velocity error {row['velocity_error']:.1e}", flush=True)
-        if args.ranks > 1:
-            rows.append(parallel_row(args, vertices, rows[-len(runs)], ref, scale))
+        if args.ranks > 1 and "apgd (default)" in chosen:
+            serial = next(r for r in rows if r["mesh"] == index + 1 and r["solver"] == "apgd (default)"
+                          and r["tol"] == args.tol)
+            rows.append(parallel_row(args, vertices, serial, ref, scale))
     write(args, rows)
 
 
