@@ -83,7 +83,8 @@ def main(argv=None):
             shown = ", ".join(f"{k} error {v:.3e}" for k, v in errors.items())
             print(f"petgran: converged in {stats['fixed_point_iterations']} fixed-point iterations "
                   f"({stats['delassus_products']} Delassus products, "
-                  f"{stats['stopping_residual_kind'].replace('_', '-')} residual {stats['stopping_residual']:.2e}) in {time.perf_counter() - start:.2f} s"
+                  f"{stats['stopping_residual_kind'].replace('_', '-')} residual "
+                  f"{stats['stopping_residual']:.2e}) in {time.perf_counter() - start:.2f} s"
                   + (f"; {shown}" if shown else "") + f"; wrote {out}")
         return 0
     except (InputError, ValueError) as err:

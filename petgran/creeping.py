@@ -39,17 +39,23 @@ def _stress_scale(rheology):
 SOLVERS = ("projected_gradient", "interior_point")
 
 
+def discretise_case(case):
+    """The mesh and discretisation of ``case`` and its system (A, H, l, k)
+    with the Dirichlet values eliminated."""
+    rheo = case["rheology"]
+    disc = fem.discretise(meshes.build(case["mesh"]), case["discretisation"]["element"], re=rheo["re"],
+                          bulk=rheo["bulk"], gravity=case["forcing"]["gravity"], boundaries=case["boundary"])
+    return disc, fem.eliminate_dirichlet(disc)
+
+
 def solve_creeping(case, comm=None):
     """Discretise and solve ``case``; the solver is ``-petgran_solver``:
     ``projected_gradient`` (the dual fixed point with the TAO inner solver,
     default) or ``interior_point`` (the primal Alg. 3 with Clarabel)."""
     comm = comm or PETSc.COMM_WORLD
     timings, start = {}, time.perf_counter()
-    mesh = meshes.build(case["mesh"])
     rheo = case["rheology"]
-    disc = fem.discretise(mesh, case["discretisation"]["element"], re=rheo["re"], bulk=rheo["bulk"],
-                          gravity=case["forcing"]["gravity"], boundaries=case["boundary"])
-    system = fem.eliminate_dirichlet(disc)
+    disc, system = discretise_case(case)
     timings["assembly"] = time.perf_counter() - start
     solver = options.get_choice("petgran_", "solver", SOLVERS[0], SOLVERS, "creeping-flow solver")
     if solver == "interior_point":

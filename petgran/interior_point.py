@@ -103,8 +103,7 @@ def solve_primal(A, H, l, k, law, mu, bi):
         u = np.asarray(solution.x)[: A.shape[0]]
         lam = _stress(np.asarray(solution.z), n_q, s, mu, bi)
         gamma = H @ u + k
-        target = mu * np.linalg.norm(gamma.reshape(n_q, s)[:, 1:], axis=1)
-        shift = mixing.update(shift, target)
+        shift = mixing.update(shift, law.shift(gamma)[:, 0])
     if not stats.converged:
         raise progress.fail("", "raise -petgran_max_it or loosen -petgran_tol")
     stats.inner_iterations = ip_iterations

@@ -27,7 +27,7 @@ from petsc4py import PETSc  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from petgran import case as cases, creeping, discretisation as fem, mesh as meshes  # noqa: E402
+from petgran import case as cases, creeping, discretisation as fem  # noqa: E402
 from petgran.errors import ConvergenceError  # noqa: E402
 from petgran.output import machine  # noqa: E402
 
@@ -60,11 +60,8 @@ def linear_solve_time(case):
     """One solve A u = l with the default velocity KSP, set-up included."""
     from petgran.algebra import Layout
     from petgran.delassus import velocity_solver
-    disc = fem.discretise(meshes.build(case["mesh"]), case["discretisation"]["element"],
-                          re=case["rheology"]["re"], gravity=case["forcing"]["gravity"],
-                          boundaries=case["boundary"])
-    A, H, l, k = fem.eliminate_dirichlet(disc)
-    layout = Layout.build(disc.basis.doflocs[:, ::2].T, disc.point_coords, disc.stress_size)
+    disc, (A, H, l, k) = creeping.discretise_case(case)
+    layout = Layout.build(disc.basis.doflocs[:, ::disc.dim].T, disc.point_coords, disc.stress_size)
     A_p, l_p = layout.matrix(A, "velocity", "velocity"), layout.vector(l, "velocity")
     u = l_p.duplicate()
     start = time.perf_counter()

@@ -3,16 +3,16 @@ solver agrees with the others, and each hard case either converges within a
 bounded budget or stops early saying why (issue 3, item 6).
 """
 import functools
-import pathlib
 
 import numpy as np
 import pytest
 
+from conftest import CASES, OptionsGuard
 from petgran import case as cases
 from petgran.creeping import solve_creeping
 from petgran.errors import ConvergenceError
 
-SILO = pathlib.Path(__file__).resolve().parent.parent / "cases" / "silo_creeping.toml"
+SILO = CASES / "silo_creeping.toml"
 FB_TOL = 1e-3
 
 
@@ -27,17 +27,14 @@ def relative_difference(u, v):
 @functools.lru_cache(maxsize=None)
 def interior_point(*overrides, tol=FB_TOL):
     """The Clarabel baseline (Alg. 3), solved once per session."""
-    from petsc4py import PETSc
-    opts = PETSc.Options()
-    settings = {"petgran_solver": "interior_point", "petgran_residual": "fischer_burmeister"
-                if "rheology.mu=0.0" not in overrides else "alart_curnier", "petgran_tol": str(tol)}
-    for key, value in settings.items():
-        opts.setValue(key, value)
+    guard = OptionsGuard()
+    guard.set("petgran_solver", "interior_point")
+    guard.set("petgran_residual", "alart_curnier" if "rheology.mu=0.0" in overrides else "fischer_burmeister")
+    guard.set("petgran_tol", tol)
     try:
         return solve_creeping(silo(*overrides))
     finally:
-        for key in settings:
-            opts.delValue(key)
+        guard.restore()
 
 
 def test_mesh_1_has_the_papers_size_and_boundaries():
