@@ -24,6 +24,7 @@ class Law:
         self.bi = np.broadcast_to(np.asarray(bi, dtype=float), (self.n,)).copy()
         if (self.mu < 0).any() or (self.bi < 0).any():
             raise ValueError("friction coefficient and Bingham number must be non-negative")
+        self.frictional = bool((self.bi == 0).all())   # Bi = 0: the fast projection kernel
         self.weights = np.asarray(weights, dtype=float)
         self.xi = stress_scale / (2.0 * self.weights)
         self.comm = comm.tompi4py() if hasattr(comm, "tompi4py") else comm
@@ -32,10 +33,15 @@ class Law:
         array = vec_or_array.array if hasattr(vec_or_array, "array") else vec_or_array
         return array.reshape(self.n, -1)
 
+    def _project(self, blocks):
+        if self.frictional:
+            return rheology.project_friction_cone(blocks, self.mu)
+        return rheology.project_cone(blocks, self.mu, self.bi)
+
     def project(self, x):
         """In place: x ← Π_K(x) on every owned point (eq. 16)."""
         blocks = self._blocks(x)
-        blocks[:] = rheology.project_cone(blocks, self.mu, self.bi)
+        blocks[:] = self._project(blocks)
 
     def shift(self, gamma):
         """(s; 0) with s = μ‖γ_T‖ (Alg. 1), as an array of owned blocks."""
@@ -57,7 +63,7 @@ class Law:
     def inner_residual(self, lam, gradient):
         """max_q ‖Π_K(λ_q − ξ_q g_q) − λ_q‖: zero at the SOCQP optimum (37/43)."""
         lb, gb = self._blocks(lam), self._blocks(gradient)
-        step = rheology.project_cone(lb - self.xi[:, None] * gb, self.mu, self.bi) - lb
+        step = self._project(lb - self.xi[:, None] * gb) - lb
         return self.global_max(np.linalg.norm(step, axis=1))
 
     def alart_curnier(self, lam, gamma):

@@ -7,7 +7,8 @@ Writes OUT/table2.md, OUT/table2.json, OUT/fig15.png (FB residual against
 wall time) and OUT/work_precision.png (velocity error against wall time,
 each solver at the tolerances --sweep).  Velocity errors are against the
 --ref-solver (interior point by default: an independent method) at
---ref-tol, stagnation test off; every solver
+--ref-tol, stagnation test off (``--ref-solver none``: no error column, for
+meshes whose reference would take longer than the table); every solver
 runs in the same process, one after the other, on the same machine; the
 default solver also runs under ``mpiexec -n 2`` for the parallel speed-up.
 """
@@ -57,7 +58,8 @@ def solve(case, settings):
 
 
 def linear_solve_time(case):
-    """One solve A u = l with the default velocity KSP, set-up included."""
+    """One solve A u = l with the default velocity KSP, set-up included;
+    returns (seconds, discretisation)."""
     from petgran.algebra import Layout
     from petgran.delassus import velocity_solver
     disc, (A, H, l, k) = creeping.discretise_case(case)
@@ -67,7 +69,7 @@ def linear_solve_time(case):
     start = time.perf_counter()
     ksp = velocity_solver(A_p)
     ksp.solve(l_p, u)
-    return time.perf_counter() - start
+    return time.perf_counter() - start, disc
 
 
 def main():
@@ -75,7 +77,7 @@ def main():
     parser.add_argument("--out", default="bench")
     parser.add_argument("--quick", action="store_true", help="the two coarsest meshes only")
     parser.add_argument("--meshes", type=int, nargs="*", help="mesh numbers to run (default: all, or 1 2)")
-    parser.add_argument("--ref-solver", default="interior_point", choices=("interior_point", "projected_gradient"),
+    parser.add_argument("--ref-solver", default="interior_point", choices=("interior_point", "projected_gradient", "none"),
                         help="solver of the reference run")
     parser.add_argument("--solvers", nargs="*", choices=tuple(SOLVERS), help="solvers to run (default: all)")
     parser.add_argument("--append", action="store_true",
@@ -96,20 +98,21 @@ def main():
     for index, vertices in ((n - 1, MESHES[n - 1]) for n in numbers):
         case = cases.load("cases/silo_creeping.toml", [f"mesh.vertices={vertices}"])
         common = {"petgran_residual": "fischer_burmeister", "petgran_max_it": str(args.max_it)}
-        ref, ref_seconds = solve(case, dict(common, petgran_tol=str(args.ref_tol), petgran_stagnation="0",
-                                            petgran_solver=args.ref_solver))
-        print(f"mesh {index + 1}: reference ({args.ref_solver}, FB < {args.ref_tol:g}) in {ref_seconds:.1f} s",
-              flush=True)
-        reference = f"{args.ref_solver.replace('_', ' ')}, FB < {args.ref_tol:g}"
-        scale = np.abs(ref.velocity).max()
-        linear = linear_solve_time(case)
+        linear, disc = linear_solve_time(case)
+        ref, reference = None, "none"
+        if args.ref_solver != "none":
+            ref, ref_seconds = solve(case, dict(common, petgran_tol=str(args.ref_tol), petgran_stagnation="0",
+                                                petgran_solver=args.ref_solver))
+            print(f"mesh {index + 1}: reference ({args.ref_solver}, FB < {args.ref_tol:g}) in "
+                  f"{ref_seconds:.1f} s", flush=True)
+            reference = f"{args.ref_solver.replace('_', ' ')}, FB < {args.ref_tol:g}"
         chosen = args.solvers or tuple(SOLVERS)
         runs = [(name, SOLVERS[name], args.tol) for name in chosen]
         runs += [(name, SOLVERS[name], tol) for tol in args.sweep
                  for name in ("apgd (default)", "interior point (Clarabel)") if name in chosen]
         for name, settings, tol in runs:
-            row = {"mesh": index + 1, "vertices": ref.disc.mesh.p.shape[1],
-                   "velocity_dofs": ref.disc.basis.N, "constraint_points": ref.disc.n_points,
+            row = {"mesh": index + 1, "vertices": disc.mesh.p.shape[1],
+                   "velocity_dofs": disc.basis.N, "constraint_points": disc.n_points,
                    "solver": name, "tol": tol, "linear_solve_seconds": linear, "reference": reference}
             try:
                 sol, seconds = solve(case, dict(common, petgran_tol=str(tol), **settings))
@@ -121,20 +124,32 @@ def main():
             row.update(status="ok", seconds=seconds, fixed_point_iterations=st["fixed_point_iterations"],
                        inner_iterations=st["inner_iterations"], delassus_products=st["delassus_products"],
                        fb_residual=st["fischer_burmeister_residual"],
-                       velocity_error=float(np.abs(sol.velocity - ref.velocity).max() / scale),
+                       velocity_error=velocity_error(sol.velocity, ref),
                        ratio_to_linear_solve=seconds / linear, history=st["history"])
             rows.append(row)
             print(f"mesh {index + 1} ({row['vertices']} vertices) {name:28s} FB < {tol:g} {seconds:8.2f} s "
                   f"its {row['fixed_point_iterations']:4d} products {row['delassus_products']:6d} "
-                  f"FB {row['fb_residual']:.1e} velocity error {row['velocity_error']:.1e}", flush=True)
+                  f"FB {row['fb_residual']:.1e} velocity error {_format(row['velocity_error'])}", flush=True)
         if args.ranks > 1 and "apgd (default)" in chosen:
             serial = next(r for r in rows if r["mesh"] == index + 1 and r["solver"] == "apgd (default)"
                           and r["tol"] == args.tol)
-            rows.append(parallel_row(args, vertices, serial, ref, scale))
+            rows.append(parallel_row(args, vertices, serial, ref))
     write(args, rows)
 
 
-def parallel_row(args, vertices, serial, ref, scale):
+def velocity_error(velocity, ref, vertices_only=False):
+    """max-norm error relative to the reference velocity (None without a reference)."""
+    if ref is None:
+        return None
+    exact = fem.vertex_velocity(ref.disc, ref.velocity) if vertices_only else ref.velocity
+    return float(np.abs(velocity - exact).max() / np.abs(ref.velocity).max())
+
+
+def _format(error):
+    return "" if error is None else f"{error:.1e}"
+
+
+def parallel_row(args, vertices, serial, ref):
     """The default solver under mpiexec, through the command line."""
     import meshio
     out = tempfile.mkdtemp(prefix="petgran-table2-")
@@ -158,7 +173,7 @@ def parallel_row(args, vertices, serial, ref, scale):
     row.update(status="ok", seconds=seconds, fixed_point_iterations=st["fixed_point_iterations"],
                inner_iterations=st["inner_iterations"], delassus_products=st["delassus_products"],
                fb_residual=st["fischer_burmeister_residual"],
-               velocity_error=float(np.abs(velocity - fem.vertex_velocity(ref.disc, ref.velocity)).max() / scale),
+               velocity_error=velocity_error(velocity, ref, vertices_only=True),
                ratio_to_linear_solve=seconds / serial["linear_solve_seconds"],
                speedup=serial["seconds"] / seconds if serial.get("status") == "ok" else None,
                history=st["history"])
@@ -194,7 +209,7 @@ def write(args, rows):
             continue
         speedup = f"{r['speedup']:.2f}" if r.get("speedup") else ""
         lines.append(head + f"| {r['seconds']:.2f} | {r['fixed_point_iterations']} | {r['inner_iterations']} "
-                     f"| {r['delassus_products']} | {r['fb_residual']:.1e} | {r['velocity_error']:.1e} "
+                     f"| {r['delassus_products']} | {r['fb_residual']:.1e} | {_format(r['velocity_error'])} "
                      f"| {r['linear_solve_seconds']:.2f} | {r['ratio_to_linear_solve']:.0f} | {speedup} | {paper} "
                      f"| {r['reference']} |")
     with open(os.path.join(args.out, "table2.md"), "w") as handle:
@@ -208,6 +223,7 @@ def plot(args, rows, info):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     ok = [r for r in rows if r["status"] == "ok"]
+    measured = [r for r in ok if r["velocity_error"] is not None]
     meshes_run = sorted({r["mesh"] for r in ok})[:2]
     fig, axes = plt.subplots(1, len(meshes_run), figsize=(6 * len(meshes_run), 4.5), squeeze=False)
     for ax, m in zip(axes[0], meshes_run):
@@ -222,10 +238,10 @@ def plot(args, rows, info):
     fig.tight_layout()
     fig.savefig(os.path.join(args.out, "fig15.png"), dpi=110)
     fig, ax = plt.subplots(figsize=(7, 5))
-    for m in sorted({r["mesh"] for r in ok}):
-        for name in sorted({r["solver"] for r in ok if r["mesh"] == m}):
+    for m in sorted({r["mesh"] for r in measured}):
+        for name in sorted({r["solver"] for r in measured if r["mesh"] == m}):
             pts = sorted((r["seconds"], max(r["velocity_error"], 1e-16), r["tol"])
-                         for r in ok if r["mesh"] == m and r["solver"] == name)
+                         for r in measured if r["mesh"] == m and r["solver"] == name)
             line, = ax.loglog([p[0] for p in pts], [p[1] for p in pts], marker="o",
                               linestyle="-" if m == 1 else "--", label=f"Mesh {m}: {name}")
             for p in pts:
@@ -233,7 +249,8 @@ def plot(args, rows, info):
     ax.set(xlabel="wall time (s)", ylabel="relative velocity error (max norm)",
            title=f"Work-precision (labels: FB tolerance): {info['cpu']}")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7)
+    if measured:
+        ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(os.path.join(args.out, "work_precision.png"), dpi=110)
 

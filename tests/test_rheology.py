@@ -222,6 +222,23 @@ def test_projection_per_point_parameters_match_scalar_calls(d):
         np.testing.assert_array_equal(batch[i], rh.project_cone(x[i : i + 1], mu[i], bi[i])[0])
 
 
+@pytest.mark.parametrize("d", DIMS)
+def test_friction_cone_kernel_equals_projection_when_bi_is_zero(d):
+    rng = rng_for(d, 7)
+    s = rh.stress_size(d)
+    mu, _ = parameters(rng, N_POINTS, ["cone", "ray"])
+    x = random_points(rng, N_POINTS, s)
+    z = sample_in_cone(rng, N_POINTS, s, mu, np.zeros(N_POINTS))
+    for points in (x, z, np.zeros((N_POINTS, s))):
+        np.testing.assert_allclose(rh.project_friction_cone(points, mu), rh.project_cone(points, mu, 0.0),
+                                   rtol=1e-14, atol=1e-14)
+    e = unit_vectors(rng, 1, s - 1)[0]
+    for mu_c, bi_c, (x_n, x_t), (p_n, p_t) in HAND_CASES.values():
+        if bi_c == 0:
+            p = rh.project_friction_cone(np.r_[x_n, x_t * e][None], np.array([mu_c]))
+            np.testing.assert_allclose(p[0], np.r_[p_n, p_t * e], atol=1e-14)
+
+
 # ------------------------------------------------------------ law and residuals
 
 
