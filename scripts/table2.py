@@ -134,6 +134,7 @@ def main():
             serial = next(r for r in rows if r["mesh"] == index + 1 and r["solver"] == "apgd (default)"
                           and r["tol"] == args.tol)
             rows.append(parallel_row(args, vertices, serial, ref))
+    rows.sort(key=lambda r: r["mesh"])       # stable: each mesh keeps its run order
     write(args, rows)
 
 
@@ -204,13 +205,13 @@ def write(args, rows):
         head = (f"| {r['mesh']} | {r['vertices']} | {r['velocity_dofs']} | {r['constraint_points']} "
                 f"| {r['solver']} | {r['tol']:g} ")
         if r["status"] != "ok":
-            lines.append(head + f"| {r['status'][:80]} | | | | | | {r['linear_solve_seconds']:.2f} | | "
+            lines.append(head + f"| {r['status'][:80]} | | | | | | {r['linear_solve_seconds']:.3g} | | "
                          f"| {paper} | {r['reference']} |")
             continue
         speedup = f"{r['speedup']:.2f}" if r.get("speedup") else ""
         lines.append(head + f"| {r['seconds']:.2f} | {r['fixed_point_iterations']} | {r['inner_iterations']} "
                      f"| {r['delassus_products']} | {r['fb_residual']:.1e} | {_format(r['velocity_error'])} "
-                     f"| {r['linear_solve_seconds']:.2f} | {r['ratio_to_linear_solve']:.0f} | {speedup} | {paper} "
+                     f"| {r['linear_solve_seconds']:.3g} | {r['ratio_to_linear_solve']:.0f} | {speedup} | {paper} "
                      f"| {r['reference']} |")
     with open(os.path.join(args.out, "table2.md"), "w") as handle:
         handle.write("\n".join(lines) + "\n")
