@@ -4,6 +4,8 @@ PETSc lists the options of its objects under -help; petsc4py offers no way
 to add ours to that listing, so each option read here prints its own line
 in PETSc's format when -help is given.
 """
+from contextlib import contextmanager
+
 from petsc4py import PETSc
 
 from .errors import InputError
@@ -55,3 +57,21 @@ def reason_name(enum, value):
         if not key.startswith("_") and getattr(enum, key) == value:
             return key
     return str(value)
+
+
+@contextmanager
+def temporary(settings):
+    """Set ``{name: value}`` options (no leading dash) for a block, then put
+    back what was there (benchmarks run several configurations in one process)."""
+    database = PETSc.Options()
+    saved = {name: database.getString(name) if database.hasName(name) else None for name in settings}
+    for name, value in settings.items():
+        database.setValue(name, value)
+    try:
+        yield
+    finally:
+        for name, value in saved.items():
+            if value is None:
+                database.delValue(name)
+            else:
+                database.setValue(name, value)

@@ -24,11 +24,10 @@ import petgran  # noqa: F401  (first: one BLAS thread, see petgran/__init__.py)
 import petsc4py
 
 petsc4py.init(sys.argv[:1])
-from petsc4py import PETSc  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from petgran import case as cases, creeping, discretisation as fem  # noqa: E402
+from petgran import case as cases, creeping, discretisation as fem, options  # noqa: E402
 from petgran.errors import ConvergenceError  # noqa: E402
 from petgran.output import machine  # noqa: E402
 
@@ -45,16 +44,10 @@ SOLVERS = {
 
 
 def solve(case, settings):
-    opts = PETSc.Options()
-    for key, value in settings.items():
-        opts.setValue(key, value)
-    try:
+    with options.temporary(settings):
         start = time.perf_counter()
         solution = creeping.solve_creeping(case)
         return solution, time.perf_counter() - start
-    finally:
-        for key in settings:
-            opts.delValue(key)
 
 
 def linear_solve_time(case):

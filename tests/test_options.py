@@ -1,0 +1,17 @@
+"""petgran.options.temporary: options set for a block, the database put back."""
+import pytest
+from petsc4py import PETSc
+
+from petgran import options
+
+
+def test_temporary_restores_previous_values_and_removes_new_ones(petsc_options):
+    petsc_options.set("petgran_test_kept", "1")
+    database = PETSc.Options()
+    with pytest.raises(RuntimeError):
+        with options.temporary({"petgran_test_kept": "2", "petgran_test_new": "3"}):
+            assert database.getString("petgran_test_kept") == "2"
+            assert database.getString("petgran_test_new") == "3"
+            raise RuntimeError("the block failed")
+    assert database.getString("petgran_test_kept") == "1"
+    assert not database.hasName("petgran_test_new")
