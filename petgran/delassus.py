@@ -2,8 +2,9 @@
 
 W is dense and never assembled: it is a PETSc MatShell whose ``mult`` does
 one transposed product, one KSP solve and one product.  The KSP has the
-options prefix ``petgran_A_``: a Cholesky factorisation (CHOLMOD serial,
-MUMPS parallel) made once by default, any KSP/PC from the command line
+options prefix ``petgran_A_``: a Cholesky factorisation made once by
+default (CHOLMOD serial; on two ranks every rank factors the whole A with
+CHOLMOD, PCREDUNDANT; MUMPS on more ranks), any KSP/PC from the command line
 (``-petgran_A_ksp_type cg -petgran_A_pc_type hypre`` for CG + BoomerAMG).
 """
 from petsc4py import PETSc
@@ -25,7 +26,18 @@ def velocity_solver(A):
     # Poiseuille case, see README); CG + AMG is -petgran_A_ksp_type cg
     # -petgran_A_pc_type hypre.
     ksp.setType(PETSc.KSP.Type.PREONLY)
-    ksp.getPC().setType(PETSc.PC.Type.CHOLESKY)
+    size = A.getComm().getSize()
+    # On two ranks, CHOLMOD on every rank (PCREDUNDANT) beats MUMPS's distributed
+    # solves: silo Meshes 2/3/4 under mpiexec -n 2, 2.15/17.6/128 s against
+    # 3.24/19.6/150 s (README); more ranks are not measured: MUMPS.
+    if size == 2:
+        ksp.getPC().setType(PETSc.PC.Type.REDUNDANT)
+        options.set_default(PREFIX + "redundant_pc_type", "cholesky")
+        options.set_default(PREFIX + "redundant_pc_factor_mat_solver_type", "cholmod")
+    else:
+        ksp.getPC().setType(PETSc.PC.Type.CHOLESKY)
+    # a factorisation chosen on the command line: CHOLMOD is sequential, MUMPS distributed
+    options.set_default(PREFIX + "pc_factor_mat_solver_type", "mumps" if size > 1 else "cholmod")
     ksp.setTolerances(rtol=DEFAULT_RTOL)
     # BoomerAMG settings measured on vector P2 (DESIGN.md: half the iterations)
     for name, value in (("pc_hypre_boomeramg_strong_threshold", "0.5"),
@@ -33,8 +45,6 @@ def velocity_solver(A):
                         ("pc_hypre_boomeramg_interp_type", "ext+i"),
                         ("pc_hypre_boomeramg_nodal_coarsen", "1")):
         options.set_default(PREFIX + name, value)
-    # CHOLMOD is sequential; MUMPS factors distributed matrices
-    ksp.getPC().setFactorSolverType("mumps" if A.getComm().getSize() > 1 else "cholmod")
     ksp.setFromOptions()
     ksp.setUp()
     return ksp
