@@ -36,8 +36,6 @@ def velocity_solver(A):
         options.set_default(PREFIX + "redundant_pc_factor_mat_solver_type", "cholmod")
     else:
         ksp.getPC().setType(PETSc.PC.Type.CHOLESKY)
-    # a factorisation chosen on the command line: CHOLMOD is sequential, MUMPS distributed
-    options.set_default(PREFIX + "pc_factor_mat_solver_type", "mumps" if size > 1 else "cholmod")
     ksp.setTolerances(rtol=DEFAULT_RTOL)
     # BoomerAMG settings measured on vector P2 (DESIGN.md: half the iterations)
     for name, value in (("pc_hypre_boomeramg_strong_threshold", "0.5"),
@@ -46,6 +44,14 @@ def velocity_solver(A):
                         ("pc_hypre_boomeramg_nodal_coarsen", "1")):
         options.set_default(PREFIX + name, value)
     ksp.setFromOptions()
+    # the factorisation package unless the command line names one: CHOLMOD
+    # (sequential, Cholesky only) serial, MUMPS on distributed matrices
+    pc = ksp.getPC()
+    if not PETSc.Options().hasName(PREFIX + "pc_factor_mat_solver_type"):
+        if size > 1 and pc.getType() in (PETSc.PC.Type.CHOLESKY, PETSc.PC.Type.LU):
+            pc.setFactorSolverType("mumps")
+        elif pc.getType() == PETSc.PC.Type.CHOLESKY:
+            pc.setFactorSolverType("cholmod")
     ksp.setUp()
     return ksp
 

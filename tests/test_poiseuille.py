@@ -234,6 +234,17 @@ def test_velocity_solver_is_a_command_line_choice(petsc_options):
     assert np.abs(solution.velocity - reference_solution.velocity).max() < 1e-4 * scale
 
 
+def test_lu_from_the_command_line_uses_a_package_that_has_it(petsc_options):
+    """-petgran_A_pc_type lu must not inherit the default Cholesky package
+    (CHOLMOD has no LU): PETSc's own LU serially, same flow."""
+    _, reference_solution, _ = solved(*REFERENCE_RUN, h=1 / 8)
+    petsc_options.set("petgran_A_pc_type", "lu")
+    solution = solve_creeping(poiseuille(*REFERENCE_RUN, h=1 / 8))
+    assert solution.statistics["pc_type"] == "lu"
+    scale = np.abs(reference_solution.velocity).max()
+    assert np.abs(solution.velocity - reference_solution.velocity).max() < 1e-6 * scale
+
+
 def test_tighter_tolerance_is_honoured(petsc_options, small_case):
     petsc_options.set("petgran_tol", "1e-8")
     solution = solve_creeping(small_case(*REFERENCE_RUN, h=1 / 8))
