@@ -32,8 +32,10 @@ def velocity_solver(A):
     # 3.24/19.6/150 s (README); more ranks are not measured: MUMPS.
     if size == 2:
         ksp.getPC().setType(PETSc.PC.Type.REDUNDANT)
-        options.set_default(PREFIX + "redundant_pc_type", "cholesky")
-        options.set_default(PREFIX + "redundant_pc_factor_mat_solver_type", "cholmod")
+        # CHOLMOD only for the default inner Cholesky (it has no LU, as below)
+        if PETSc.Options().getString(PREFIX + "redundant_pc_type", "cholesky") == "cholesky":
+            options.set_default(PREFIX + "redundant_pc_type", "cholesky")
+            options.set_default(PREFIX + "redundant_pc_factor_mat_solver_type", "cholmod")
     else:
         ksp.getPC().setType(PETSc.PC.Type.CHOLESKY)
     ksp.setTolerances(rtol=DEFAULT_RTOL)

@@ -94,3 +94,19 @@ def test_parallel_silo_matches_serial(petsc_options):
     assert parallel.statistics["fischer_burmeister_residual"] < 1e-3
     assert serial.statistics["fischer_burmeister_residual"] < 1e-3
     assert all_ranks_agree(relative_difference(parallel.velocity, serial.velocity) < 1e-2)
+
+
+@pytest.mark.parametrize("choice", [{}, {"petgran_A_pc_type": "cholesky"},
+                                    {"petgran_A_redundant_pc_type": "lu"}])
+def test_two_rank_velocity_solvers_from_the_command_line(choice):
+    """The two-rank default (CHOLMOD on each rank), a distributed Cholesky
+    (MUMPS) and a user's inner LU (CHOLMOD has none: PETSc's) all solve."""
+    case = poiseuille("rheology.bi=0.3", h=1 / 8)
+    serial = solve_creeping(case, comm=PETSc.COMM_SELF)
+    guard = OptionsGuard()
+    for name, value in choice.items():
+        guard.set(name, value)
+    parallel = solve_creeping(case, comm=WORLD)
+    guard.restore()
+    assert parallel.statistics["pc_type"] == ("cholesky" if choice.get("petgran_A_pc_type") else "redundant")
+    assert all_ranks_agree(relative_difference(parallel.velocity, serial.velocity) <= SOLVER_TOLERANCE)
