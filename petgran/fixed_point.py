@@ -5,7 +5,10 @@ Loop: γ = Wλ + w; stop if the residual (f_AC or FB) < tol; s ← G(s) =
 iterates of the silo into steady convergence, Anderson depth 5 nearly
 halves their number); λ ← argmin of the SOCQP (37/43) at s (TAO inner
 solver, warm-started from the previous λ, with the adaptive inner
-tolerance of So-bogus: 0.1·max(tol, min(r, 1))).
+tolerance of So-bogus: 0.05·max(tol, min(r, 1)); the factor 0.05 rather
+than So-bogus' 0.1 keeps the loop from wandering near the tolerance on fine
+meshes: silo Mesh 4 at FB < 1e-2 took 35 (serial) or 19 (two ranks)
+iterations with 0.1, 13 and 13 with 0.05).
 
 Options (prefix ``petgran_``): ``-petgran_tol``, ``-petgran_max_it``,
 ``-petgran_residual``, ``-petgran_monitor``, ``-petgran_stagnation`` (shared
@@ -26,7 +29,7 @@ from .errors import ConvergenceError, InputError
 from .inner import Reason
 
 PREFIX = "petgran_"
-DEFAULT_INNER_FACTOR = 0.1
+DEFAULT_INNER_FACTOR = 0.05
 DEFAULT_STAGNATION = 30      # iterations without a 10% gain on the best residual
 STAGNATION_GAIN = 0.9
 DEFAULT_TOL = 1e-6
