@@ -36,6 +36,7 @@ PAPER = {"mosek": (71, 116, 564, 6281), "mosek_its": (100, 29, 23, 17),
          "spg": (13, 69, 144, 1098), "spg_its": (88, 79, 33, 47)}
 SOLVERS = {
     "apgd (default)": {},
+    "apgd, inner factor 0.1": {"petgran_inner_factor": "0.1"},
     "apgd, CG + BoomerAMG": {"petgran_A_ksp_type": "cg", "petgran_A_pc_type": "hypre"},
     "spg": {"petgran_inner_method": "spg"},
     "pg": {"petgran_inner_method": "pg"},
