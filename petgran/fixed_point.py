@@ -4,7 +4,9 @@ Loop: γ = Wλ + w; stop if the residual (f_AC or FB) < tol; s ← G(s) =
 μ‖γ_T‖ mixed by :mod:`anderson` (relaxation ω = 0.5 turns the oscillating
 iterates of the silo into steady convergence, Anderson depth 5 nearly
 halves their number); λ ← argmin of the SOCQP (37/43) at s (TAO inner
-solver, warm-started from the previous λ, with the adaptive inner
+solver, warm-started by a secant prediction of λ(s) from the last two
+pairs (s, λ) — `-petgran_warm_start secant`, or `previous`: the last λ —
+with the adaptive inner
 tolerance of So-bogus: 0.05·max(tol, min(r, 1)); the factor 0.05 rather
 than So-bogus' 0.1 keeps the loop from wandering near the tolerance on fine
 meshes: silo Mesh 4 at FB < 1e-2 took 35 (serial) or 19 (two ranks)
@@ -13,7 +15,8 @@ iterations with 0.1, 13 and 13 with 0.05).
 Options (prefix ``petgran_``): ``-petgran_tol``, ``-petgran_max_it``,
 ``-petgran_residual``, ``-petgran_monitor``, ``-petgran_stagnation`` (shared
 with Alg. 3 through :class:`Progress`), ``-petgran_relaxation`` (ω),
-``-petgran_anderson_depth``, ``-petgran_inner_factor``.  A loop that ends
+``-petgran_anderson_depth``, ``-petgran_inner_factor``,
+``-petgran_warm_start``.  A loop that ends
 above its tolerance raises :class:`ConvergenceError` saying how far it got
 and why it stopped.
 """
@@ -38,6 +41,7 @@ DEFAULT_INNER_MAX_IT = 2000
 DEFAULT_RELAXATION = 0.5
 DEFAULT_ANDERSON_DEPTH = 5
 RESIDUALS = ("alart_curnier", "fischer_burmeister")
+WARM_STARTS = ("secant", "previous")
 
 
 def stopping_residual():
@@ -63,6 +67,36 @@ def shift_mixing(comm):
     if depth < 0:
         raise InputError(f"-petgran_anderson_depth must be >= 0, got {depth}")
     return Anderson(depth, relaxation(), comm)
+
+
+class SecantWarmStart:
+    """Start of the next inner solve: λ(s) is piecewise linear in the shift,
+    so with the last two pairs (s_{k-1}, λ_{k-1}), (s_k, λ_k) and the next
+    shift s, λ_start = Π_K(λ_k + β(λ_k − λ_{k-1})), β = ⟨Δs, s − s_k⟩ / ‖Δs‖²
+    (the secant along the last step; Δs = s_k − s_{k-1}, sums over ranks).
+    Silo, FB < 1e-2: Delassus products 642 → 448 (Mesh 2), 827 → 533
+    (Mesh 3), 1102 → 1019 (Mesh 4)."""
+
+    def __init__(self, law):
+        self.law, self.pairs = law, []
+
+    def record(self, shift, lam):
+        """The inner solution lam (a Vec) at shift."""
+        self.pairs = self.pairs[-1:] + [(shift.ravel().copy(), lam.array.copy())]
+
+    def predict(self, shift, lam):
+        """Overwrite lam with the prediction at shift; False (lam kept)
+        before two pairs or when the last step left s unchanged."""
+        if len(self.pairs) < 2:
+            return False
+        (s0, l0), (s1, l1) = self.pairs
+        ds = s1 - s0
+        dot, norm2 = self.law.comm.allreduce(np.array([ds @ (shift.ravel() - s1), ds @ ds]))
+        if not norm2 > 0:
+            return False
+        lam.array[:] = l1 + (dot / norm2) * (l1 - l0)
+        self.law.project(lam)
+        return True
 
 
 @dataclass
@@ -131,6 +165,9 @@ def solve_dual(W, w, lam, law, tao, context):
                                     "inner tolerance = factor * max(tol, min(outer residual, 1))")
     if not inner_factor > 0:
         raise InputError(f"-petgran_inner_factor must be positive, got {inner_factor:g}")
+    warm_start = options.get_choice(PREFIX, "warm_start", WARM_STARTS[0], WARM_STARTS,
+                                    "start of each inner solve: secant prediction or the last lambda")
+    predictor = SecantWarmStart(law) if warm_start == "secant" else None
     options.set_default("petgran_inner_tao_max_it", str(DEFAULT_INNER_MAX_IT))
     tao.setSolution(lam)
     tao.setFromOptions()
@@ -154,11 +191,15 @@ def solve_dual(W, w, lam, law, tao, context):
             shift = np.zeros_like(law.shift(gamma))   # s_0 = 0: a true pair (s_0, G(s_0)) next
         else:
             shift = mixing.update(shift, law.shift(gamma))
+            if predictor and predictor.predict(shift, lam):
+                W.mult(lam, Wlam)
         context.prepare(w, Wlam, shift, mixing.omega)
         tao.setTolerances(gatol=inner_factor * max(progress.tol, min(residual, 1.0)))
         tao.solve()
         stats.inner_iterations += tao.getIterationNumber()
         inner_reason = tao.getConvergedReason()
+        if predictor:
+            predictor.record(shift, lam)
     if not stats.converged:
         last = options.reason_name(Reason, inner_reason) if inner_reason is not None else "none"
         raise progress.fail(f" (last inner solve: {last})",

@@ -37,6 +37,8 @@ PAPER = {"mosek": (71, 116, 564, 6281), "mosek_its": (100, 29, 23, 17),
 SOLVERS = {
     "apgd (default)": {},
     "apgd, inner factor 0.1": {"petgran_inner_factor": "0.1"},
+    "apgd, warm start previous": {"petgran_warm_start": "previous"},
+    "apgd, factor 0.1 + previous (old default)": {"petgran_inner_factor": "0.1", "petgran_warm_start": "previous"},
     "apgd, CG + BoomerAMG": {"petgran_A_ksp_type": "cg", "petgran_A_pc_type": "hypre"},
     "spg": {"petgran_inner_method": "spg"},
     "pg": {"petgran_inner_method": "pg"},

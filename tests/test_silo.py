@@ -72,6 +72,16 @@ def test_anderson_acceleration_saves_fixed_point_iterations(petsc_options):
     assert accelerated < relaxed
 
 
+def test_secant_warm_start_saves_delassus_products(petsc_options):
+    petsc_options.set("petgran_residual", "fischer_burmeister")
+    petsc_options.set("petgran_tol", FB_TOL)
+    secant = solve_creeping(silo())
+    petsc_options.set("petgran_warm_start", "previous")
+    previous = solve_creeping(silo())
+    assert secant.statistics["delassus_products"] < 0.95 * previous.statistics["delassus_products"]
+    assert relative_difference(secant.velocity, previous.velocity) < 1e-2
+
+
 # -- hard cases ----------------------------------------------------------------
 
 def test_nearly_rigid_large_friction_is_solved_by_the_interior_point():
