@@ -74,8 +74,9 @@ class SecantWarmStart:
     so with the last two pairs (s_{k-1}, λ_{k-1}), (s_k, λ_k) and the next
     shift s, λ_start = Π_K(λ_k + β(λ_k − λ_{k-1})), β = ⟨Δs, s − s_k⟩ / ‖Δs‖²
     (the secant along the last step; Δs = s_k − s_{k-1}, sums over ranks).
-    Silo, FB < 1e-2: Delassus products 642 → 448 (Mesh 2), 827 → 533
-    (Mesh 3), 1102 → 1019 (Mesh 4)."""
+    Silo, Delassus products against `previous`: FB < 1e-2, 398 → 383
+    (Mesh 2), 557 → 431 (Mesh 3); FB < 1e-3, 6306 → 5686 (Mesh 2) but
+    2407 → 2657 on Mesh 1 (Table 2 has the rows)."""
 
     def __init__(self, law):
         self.law, self.pairs = law, []
@@ -180,6 +181,12 @@ def solve_dual(W, w, lam, law, tao, context):
     else:
         Wlam.set(0.0)
     stats, kind = progress.stats, progress.stats.residual_kind
+
+    def outer_done(lam, Wlam):
+        """The stopping test at an inner iterate (γ = Wλ + w, as below)."""
+        gamma.waxpy(1.0, Wlam, w)
+        return law.residual(kind, lam, gamma) < progress.tol
+
     inner_reason = None
     shift = None
     for it in range(progress.max_it + 1):
@@ -193,7 +200,7 @@ def solve_dual(W, w, lam, law, tao, context):
             shift = mixing.update(shift, law.shift(gamma))
             if predictor and predictor.predict(shift, lam):
                 W.mult(lam, Wlam)
-        context.prepare(w, Wlam, shift, mixing.omega)
+        context.prepare(w, Wlam, shift, mixing.omega, outer_done)
         tao.setTolerances(gatol=inner_factor * max(progress.tol, min(residual, 1.0)))
         tao.solve()
         stats.inner_iterations += tao.getIterationNumber()

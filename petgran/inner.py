@@ -20,12 +20,18 @@ step becomes uniform in strain rate on graded meshes (γ_q scales with w_q).
 
 The best iterate seen (smallest residual) is the one returned.  Stopping:
 max_q ‖Π_K(λ_q − ξ_q g_q) − λ_q‖ ≤ gatol (``-petgran_inner_tao_gatol``),
-at most ``-petgran_inner_tao_max_it`` iterations.
+at most ``-petgran_inner_tao_max_it`` iterations, or — every
+``-petgran_inner_outer_check`` iterations (default 5, 0: never) — the outer
+loop's own stopping test passing at the current λ (reason CONVERGED_USER,
+that λ returned): the last inner solve of a Cadoux loop then ends as soon
+as the whole problem is solved (silo, FB < 1e-2: Delassus products 448 →
+383 on Mesh 2, 533 → 431 on Mesh 3, 1019 → 941 on Mesh 4).
 """
 import numpy as np
 from petsc4py import PETSc
 
 from . import options
+from .errors import InputError
 
 METHODS = ("apgd", "spg", "pg")
 METRICS = ("weights", "identity")
@@ -33,6 +39,7 @@ STEP_GROWTH = 1.25       # optimistic step increase after an accepted step
 STEP_SHRINK = 0.5        # backtracking factor
 MAX_BACKTRACKS = 20
 BB_CLAMP = 1e6           # BB steps stay within [ξ0/BB_CLAMP, ξ0·BB_CLAMP]
+OUTER_CHECK = 5          # inner iterations between two evaluations of the outer test
 Reason = PETSc.TAO.Reason
 
 
@@ -43,9 +50,11 @@ class ProjectedGradient:
     def __init__(self, W, law):
         self.W, self.law = W, law
         self.method, self.fold, self.metric_kind = "apgd", False, "weights"
+        self.outer_check = OUTER_CHECK
         self.step = None           # ξ, kept across solves (warm start)
         self.w = self.Wlam = None
         self.shift = None
+        self.outer_done = None
         self.history = []          # (iteration, residual) of the last solve
 
     # -- TAO hooks ---------------------------------------------------------
@@ -57,6 +66,11 @@ class ProjectedGradient:
                                      "update the De Saxce shift at every inner iteration")
         self.metric_kind = options.get_choice(prefix, "metric", self.metric_kind, METRICS,
                                               "diagonal metric of the projected steps")
+        self.outer_check = options.get_int(prefix, "outer_check", self.outer_check,
+                                           "inner iterations between evaluations of the outer "
+                                           "stopping test (0: never)")
+        if self.outer_check < 0:
+            raise InputError(f"-{prefix}outer_check must be >= 0, got {self.outer_check}")
 
     def setUp(self, tao):
         lam = tao.getSolution()
@@ -77,10 +91,12 @@ class ProjectedGradient:
                            f"step {self.step}\n")
         self.W.view(viewer)
 
-    def prepare(self, w, Wlam, shift, relaxation):
+    def prepare(self, w, Wlam, shift, relaxation, outer_done=None):
         """w, the maintained product Wλ, the shift (an array of owned
-        blocks: frozen, or the start of the relaxed updates when folding)."""
+        blocks: frozen, or the start of the relaxed updates when folding),
+        and the outer stopping test outer_done(λ, Wλ) → bool (or None)."""
         self.w, self.Wlam, self.shift, self.relaxation = w, Wlam, shift, relaxation
+        self.outer_done = outer_done
 
     # -- helpers -------------------------------------------------------------
     def _linear_term(self, Wlam, c):
@@ -134,6 +150,10 @@ class ProjectedGradient:
             if residual <= gatol:
                 reason = Reason.CONVERGED_GATOL
                 break
+            if (self.outer_done and self.outer_check and it > 0 and it % self.outer_check == 0
+                    and self.outer_done(lam, Wlam)):
+                reason = Reason.CONVERGED_USER
+                break
             if not np.isfinite(residual):
                 reason = Reason.DIVERGED_NAN
                 break
@@ -147,7 +167,7 @@ class ProjectedGradient:
                 self._spg_step(lam, Wlam, xi0)
             self._linear_term(Wlam, c)
             g.waxpy(1.0, Wlam, c)
-        if residual > best:
+        if residual > best and reason != Reason.CONVERGED_USER:
             v["best"].copy(lam), v["Wbest"].copy(Wlam)
             self._linear_term(Wlam, c)
         tao.setConvergedReason(reason)

@@ -72,14 +72,28 @@ def test_anderson_acceleration_saves_fixed_point_iterations(petsc_options):
     assert accelerated < relaxed
 
 
-def test_secant_warm_start_saves_delassus_products(petsc_options):
+def test_both_warm_starts_reach_the_same_solution(petsc_options):
+    """The secant prediction only moves the start of each inner solve (its
+    saving is a benchmark figure: Table 2's "warm start previous" rows)."""
     petsc_options.set("petgran_residual", "fischer_burmeister")
     petsc_options.set("petgran_tol", FB_TOL)
     secant = solve_creeping(silo())
     petsc_options.set("petgran_warm_start", "previous")
     previous = solve_creeping(silo())
-    assert secant.statistics["delassus_products"] < 0.95 * previous.statistics["delassus_products"]
-    assert relative_difference(secant.velocity, previous.velocity) < 1e-2
+    for solution in (secant, previous):
+        assert solution.statistics["fischer_burmeister_residual"] < FB_TOL
+    assert relative_difference(secant.velocity, previous.velocity) < 5e-3
+
+
+def test_outer_test_inside_the_inner_solve_saves_delassus_products(petsc_options):
+    petsc_options.set("petgran_residual", "fischer_burmeister")
+    petsc_options.set("petgran_tol", 1e-2)
+    checked = solve_creeping(silo())
+    petsc_options.set("petgran_inner_outer_check", 0)
+    unchecked = solve_creeping(silo())
+    assert checked.statistics["fischer_burmeister_residual"] < 1e-2
+    assert checked.statistics["delassus_products"] < 0.95 * unchecked.statistics["delassus_products"]
+    assert relative_difference(checked.velocity, unchecked.velocity) < 2e-2
 
 
 # -- hard cases ----------------------------------------------------------------
