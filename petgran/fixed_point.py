@@ -7,10 +7,8 @@ halves their number); λ ← argmin of the SOCQP (37/43) at s (TAO inner
 solver, warm-started by a secant prediction of λ(s) from the last two
 pairs (s, λ) — `-petgran_warm_start secant`, or `previous`: the last λ —
 with the adaptive inner
-tolerance of So-bogus: 0.05·max(tol, min(r, 1)); the factor 0.05 rather
-than So-bogus' 0.1 keeps the loop from wandering near the tolerance on fine
-meshes: silo Mesh 4 at FB < 1e-2 took 35 (serial) or 19 (two ranks)
-iterations with 0.1, 13 and 13 with 0.05).
+tolerance of So-bogus: 0.1·max(tol, min(r, 1)); the inner solve also
+ends as soon as the outer test passes, see :mod:`inner`).
 
 Options (prefix ``petgran_``): ``-petgran_tol``, ``-petgran_max_it``,
 ``-petgran_residual``, ``-petgran_monitor``, ``-petgran_stagnation`` (shared
@@ -32,7 +30,7 @@ from .errors import ConvergenceError, InputError
 from .inner import Reason
 
 PREFIX = "petgran_"
-DEFAULT_INNER_FACTOR = 0.05
+DEFAULT_INNER_FACTOR = 0.1
 DEFAULT_STAGNATION = 30      # iterations without a 10% gain on the best residual
 STAGNATION_GAIN = 0.9
 DEFAULT_TOL = 1e-6
@@ -74,9 +72,9 @@ class SecantWarmStart:
     so with the last two pairs (s_{k-1}, λ_{k-1}), (s_k, λ_k) and the next
     shift s, λ_start = Π_K(λ_k + β(λ_k − λ_{k-1})), β = ⟨Δs, s − s_k⟩ / ‖Δs‖²
     (the secant along the last step; Δs = s_k − s_{k-1}, sums over ranks).
-    Silo, Delassus products against `previous`: FB < 1e-2, 398 → 383
-    (Mesh 2), 557 → 431 (Mesh 3); FB < 1e-3, 6306 → 5686 (Mesh 2) but
-    2407 → 2657 on Mesh 1 (Table 2 has the rows)."""
+    Silo, FB < 1e-2, Delassus products against `previous` (Table 2, same
+    run): 259 → 264 (Mesh 1), 296 → 327 (Mesh 2), 1598 → 544 (Mesh 4,
+    where `previous` wanders near the tolerance for 26 iterations)."""
 
     def __init__(self, law):
         self.law, self.pairs = law, []

@@ -36,9 +36,11 @@ PAPER = {"mosek": (71, 116, 564, 6281), "mosek_its": (100, 29, 23, 17),
          "spg": (13, 69, 144, 1098), "spg_its": (88, 79, 33, 47)}
 SOLVERS = {
     "apgd (default)": {},
-    "apgd, inner factor 0.1": {"petgran_inner_factor": "0.1"},
+    "apgd, inner factor 0.05": {"petgran_inner_factor": "0.05"},
     "apgd, warm start previous": {"petgran_warm_start": "previous"},
-    "apgd, factor 0.1 + previous (old default)": {"petgran_inner_factor": "0.1", "petgran_warm_start": "previous"},
+    "apgd, no outer check": {"petgran_inner_outer_check": "0"},
+    "apgd, previous + no outer check (old default)": {"petgran_warm_start": "previous",
+                                                      "petgran_inner_outer_check": "0"},
     "apgd, CG + BoomerAMG": {"petgran_A_ksp_type": "cg", "petgran_A_pc_type": "hypre"},
     "spg": {"petgran_inner_method": "spg"},
     "pg": {"petgran_inner_method": "pg"},

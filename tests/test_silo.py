@@ -87,13 +87,13 @@ def test_both_warm_starts_reach_the_same_solution(petsc_options):
 
 def test_outer_test_inside_the_inner_solve_saves_delassus_products(petsc_options):
     petsc_options.set("petgran_residual", "fischer_burmeister")
-    petsc_options.set("petgran_tol", 1e-2)
+    petsc_options.set("petgran_tol", FB_TOL)
     checked = solve_creeping(silo())
     petsc_options.set("petgran_inner_outer_check", 0)
     unchecked = solve_creeping(silo())
-    assert checked.statistics["fischer_burmeister_residual"] < 1e-2
+    assert checked.statistics["fischer_burmeister_residual"] < FB_TOL
     assert checked.statistics["delassus_products"] < 0.95 * unchecked.statistics["delassus_products"]
-    assert relative_difference(checked.velocity, unchecked.velocity) < 2e-2
+    assert relative_difference(checked.velocity, unchecked.velocity) < 5e-3
 
 
 # -- hard cases ----------------------------------------------------------------
