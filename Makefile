@@ -46,7 +46,7 @@ bench-table2 bench-fig15: setup
 	$(PY) scripts/table2.py --out bench --meshes 1
 	$(PY) scripts/table2.py --out bench --meshes 2 --ref-solver projected_gradient --ref-tol 1e-3 --sweep 0.1 --append
 	$(if $(QUICK),,$(PY) scripts/table2.py --out bench --meshes 4 --solvers "apgd (default)" "apgd, inner factor 0.05" "apgd, warm start previous" "apgd, no outer check" "apgd, previous + no outer check (old default)" --ref-solver none --sweep --append)
-	$(if $(QUICK),,$(PY) scripts/table2.py --out bench --meshes 3 --solvers "apgd (default)" "apgd, inner factor 0.05" "apgd, warm start previous" "apgd, no outer check" "apgd, previous + no outer check (old default)" "interior point (Clarabel)" --ref-solver projected_gradient --ref-tol 1e-3 --sweep --append)
+	$(if $(QUICK),,$(PY) scripts/table2.py --out bench --meshes 3 --solvers "apgd (default)" "apgd, inner factor 0.05" "apgd, warm start previous" "apgd, no outer check" "apgd, previous + no outer check (old default)" "interior point (Clarabel)" --ref-solver none --sweep --append)
 
 clean:
 	rm -rf $(OUT) .pytest_cache

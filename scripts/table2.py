@@ -236,7 +236,7 @@ def plot(args, rows, info):
     fig.suptitle(f"Fig. 15 (creeping silo): {info['cpu']}, {info['cores']} cores")
     fig.tight_layout()
     fig.savefig(os.path.join(args.out, "fig15.png"), dpi=110)
-    fig, ax = plt.subplots(figsize=(7, 5))
+    fig, ax = plt.subplots(figsize=(11, 5))
     for m in sorted({r["mesh"] for r in measured}):
         for name in sorted({r["solver"] for r in measured if r["mesh"] == m}):
             pts = sorted((r["seconds"], max(r["velocity_error"], 1e-16), r["tol"])
@@ -249,7 +249,7 @@ def plot(args, rows, info):
            title=f"Work-precision (labels: FB tolerance): {info['cpu']}")
     ax.grid(True, which="both", alpha=0.3)
     if measured:
-        ax.legend(fontsize=7)
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     fig.tight_layout()
     fig.savefig(os.path.join(args.out, "work_precision.png"), dpi=110)
 
