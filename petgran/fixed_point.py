@@ -5,10 +5,9 @@ Loop: γ = Wλ + w; stop if the residual (f_AC or FB) < tol; s ← G(s) =
 iterates of the silo into steady convergence, Anderson depth 5 nearly
 halves their number); λ ← argmin of the SOCQP (37/43) at s (TAO inner
 solver, warm-started by a secant prediction of λ(s) from the last two
-pairs (s, λ) — `-petgran_warm_start secant`, or `previous`: the last λ —
-with the adaptive inner
-tolerance of So-bogus: 0.1·max(tol, min(r, 1)); the inner solve also
-ends as soon as the outer test passes, see :mod:`inner`).
+pairs (s, λ) — ``-petgran_warm_start secant``, or ``previous``: the last
+λ — with the adaptive inner tolerance of So-bogus, 0.1·max(tol, min(r, 1));
+the inner solve also ends as soon as the outer test passes, see :mod:`inner`).
 
 Options (prefix ``petgran_``): ``-petgran_tol``, ``-petgran_max_it``,
 ``-petgran_residual``, ``-petgran_monitor``, ``-petgran_stagnation`` (shared

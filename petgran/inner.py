@@ -24,8 +24,8 @@ at most ``-petgran_inner_tao_max_it`` iterations, or — every
 ``-petgran_inner_outer_check`` iterations (default 5, 0: never) — the outer
 loop's own stopping test passing at the current λ (reason CONVERGED_USER,
 that λ returned): the last inner solve of a Cadoux loop then ends as soon
-as the whole problem is solved (silo, FB < 1e-2, inner factor 0.05:
-Delassus products 448 → 383 on Mesh 2, 533 → 431 on Mesh 3, 1019 → 941 on
+as the whole problem is solved (silo, FB < 1e-2, Table 2, same run:
+Delassus products 417 → 327 on Mesh 2, 671 → 633 on Mesh 3, 565 → 544 on
 Mesh 4).
 """
 import numpy as np
