@@ -28,6 +28,8 @@ class Law:
         self.weights = np.asarray(weights, dtype=float)
         self.xi = stress_scale / (2.0 * self.weights)
         self.comm = comm.tompi4py() if hasattr(comm, "tompi4py") else comm
+        # φ_FB needs Bi = 0 and μ > 0 on every rank: decided once, not at every residual
+        self.fb_defined = self.comm.allreduce(bool(self.frictional and (self.mu > 0).all()), op=MPI.LAND)
 
     def _blocks(self, vec_or_array):
         array = vec_or_array.array if hasattr(vec_or_array, "array") else vec_or_array
@@ -90,8 +92,7 @@ class Law:
     def fischer_burmeister(self, lam, gamma):
         """max_q ‖φ_FB(λ_q, γ_q)‖ (§6.4); None where it is not defined
         (Bi > 0 or μ = 0 somewhere)."""
-        defined = self.comm.allreduce(bool((self.bi == 0).all() and (self.mu > 0).all()), op=MPI.LAND)
-        if not defined:
+        if not self.fb_defined:
             return None
         f = rheology.fischer_burmeister(self._blocks(lam), self._blocks(gamma), self.mu, xi=self.xi)
         return self.global_max(np.linalg.norm(f, axis=1))
