@@ -73,13 +73,15 @@ class Delassus:
     """MatShell context: y = H A⁻¹ Hᵀ x, counting products and KSP iterations."""
 
     def __init__(self, H, ksp):
-        self.H, self.ksp = H, ksp
+        # Hᵀ stored explicitly: its product is a plain row-wise one, faster
+        # than H's scattered multTranspose
+        self.H, self.Ht, self.ksp = H, H.transpose(PETSc.Mat()), ksp
         self.rhs, self.velocity = ksp.getOperators()[0].createVecs()
         self.products = 0
         self.ksp_iterations = 0
 
     def mult(self, mat, x, y):
-        self.H.multTranspose(x, self.rhs)
+        self.Ht.mult(x, self.rhs)
         self.ksp_iterations += solve(self.ksp, self.rhs, self.velocity)
         self.H.mult(self.velocity, y)
         self.products += 1

@@ -166,11 +166,13 @@ class ProjectedGradient:
                 theta = self._apgd_step(lam, Wlam, c, theta)
             else:
                 self._spg_step(lam, Wlam, xi0)
-            self._linear_term(Wlam, c)
+            if self.fold:                     # c only changes with the shift
+                self._linear_term(Wlam, c)
             g.waxpy(1.0, Wlam, c)
         if residual > best and reason != Reason.CONVERGED_USER:
             v["best"].copy(lam), v["Wbest"].copy(Wlam)
-            self._linear_term(Wlam, c)
+            if self.fold:
+                self._linear_term(Wlam, c)
         tao.setConvergedReason(reason)
 
     def _projected_direction(self, base, gradient):

@@ -2,7 +2,9 @@
 
 The seam between rheology and solvers (as in So-bogus): a solver only sees
 an operator W and this law, which projects, shifts and measures residuals
-on the owned blocks of PETSc vectors, reducing over ranks.
+on the owned blocks of PETSc vectors, reducing over ranks.  The inner
+loop's pointwise work goes through the compiled :mod:`kernels` (Bi = 0;
+the f_AC residual for any Bi), the rest through :mod:`rheology`.
 
 γ at point q is the *weighted* strain rate 2 w_q χ⁻¹(D(u)(x_q)) (H's rows);
 residuals use ξ_q = η_r / (2 w_q), so that ξ_q γ_q = η_r D(u)(x_q) is a
@@ -12,7 +14,7 @@ residual below is in the stress units of the problem.
 import numpy as np
 from mpi4py import MPI
 
-from . import rheology
+from . import kernels, rheology
 
 
 class Law:
@@ -24,7 +26,7 @@ class Law:
         self.bi = np.broadcast_to(np.asarray(bi, dtype=float), (self.n,)).copy()
         if (self.mu < 0).any() or (self.bi < 0).any():
             raise ValueError("friction coefficient and Bingham number must be non-negative")
-        self.frictional = bool((self.bi == 0).all())   # Bi = 0: the fast projection kernel
+        self.frictional = bool((self.bi == 0).all())   # Bi = 0: the compiled kernels
         self.weights = np.asarray(weights, dtype=float)
         self.xi = stress_scale / (2.0 * self.weights)
         self.comm = comm.tompi4py() if hasattr(comm, "tompi4py") else comm
@@ -35,15 +37,13 @@ class Law:
         array = vec_or_array.array if hasattr(vec_or_array, "array") else vec_or_array
         return array.reshape(self.n, -1)
 
-    def _project(self, blocks):
-        if self.frictional:
-            return rheology.project_friction_cone(blocks, self.mu)
-        return rheology.project_cone(blocks, self.mu, self.bi)
-
     def project(self, x):
         """In place: x ← Π_K(x) on every owned point (eq. 16)."""
         blocks = self._blocks(x)
-        blocks[:] = self._project(blocks)
+        if self.frictional:
+            kernels.project_friction_cone(blocks, self.mu)
+        else:
+            blocks[:] = rheology.project_cone(blocks, self.mu, self.bi)
 
     def shift(self, gamma):
         """(s; 0) with s = μ‖γ_T‖ (Alg. 1), as an array of owned blocks."""
@@ -65,14 +65,15 @@ class Law:
     def inner_residual(self, lam, gradient):
         """max_q ‖Π_K(λ_q − ξ_q g_q) − λ_q‖: zero at the SOCQP optimum (37/43)."""
         lb, gb = self._blocks(lam), self._blocks(gradient)
-        step = self._project(lb - self.xi[:, None] * gb) - lb
+        if self.frictional:
+            return self.comm.allreduce(kernels.inner_residual(lb, gb, self.xi, self.mu), op=MPI.MAX)
+        step = rheology.project_cone(lb - self.xi[:, None] * gb, self.mu, self.bi) - lb
         return self.global_max(np.linalg.norm(step, axis=1))
 
     def alart_curnier(self, lam, gamma):
         """max_q ‖f_AC(λ_q, γ_q)‖ (Def. 2), the outer stopping criterion."""
-        f = rheology.f_ac(self._blocks(lam), self._blocks(gamma), self.mu, self.bi,
-                          xi_n=self.xi, xi_t=self.xi)
-        return self.global_max(np.linalg.norm(f, axis=1))
+        local = kernels.alart_curnier(self._blocks(lam), self._blocks(gamma), self.xi, self.mu, self.bi)
+        return self.comm.allreduce(local, op=MPI.MAX)
 
     def de_saxce(self, lam, gamma):
         """max_q ‖f_DS(λ_q, γ_q)‖ (Def. 3)."""
@@ -94,5 +95,5 @@ class Law:
         (Bi > 0 or μ = 0 somewhere)."""
         if not self.fb_defined:
             return None
-        f = rheology.fischer_burmeister(self._blocks(lam), self._blocks(gamma), self.mu, xi=self.xi)
-        return self.global_max(np.linalg.norm(f, axis=1))
+        local = kernels.fischer_burmeister(self._blocks(lam), self._blocks(gamma), self.xi, self.mu)
+        return self.comm.allreduce(local, op=MPI.MAX)

@@ -193,25 +193,6 @@ def project_cone(x, mu, bi=0.0):
     return np.where(inside[..., None], x, projected)
 
 
-def project_friction_cone(x, mu):
-    """Pi_{K_mu} for Bi = 0: :func:`project_cone`'s closed form without its
-    input checks and truncation branch (5x faster; the inner-loop kernel).
-
-    x is an (n, s) float array, mu an (n,) array of non-negative values
-    (checked by the caller).  Inside K (||x_T|| <= mu x_N, x_N >= 0) x is
-    kept; elsewhere p_N = max((x_N + mu ||x_T||) / (1 + mu^2), 0) and
-    p_T = mu p_N x_T / ||x_T||.
-    """
-    x_n = x[:, 0]
-    t = np.sqrt(np.einsum("ij,ij->i", x[:, 1:], x[:, 1:]))
-    outside = (t > mu * x_n) | (x_n < 0)
-    p_n = np.maximum((x_n + mu * t) / (1.0 + mu * mu), 0.0)
-    scale = np.where(outside, mu * p_n / np.where(t > 0, t, 1.0), 1.0)
-    out = x * scale[:, None]
-    out[:, 0] = np.where(outside, p_n, x_n)
-    return out
-
-
 def de_saxce(gamma, mu):
     """De Saxcé change of variable, eq. (17).
 

@@ -7,8 +7,9 @@ Writes OUT/table2.md, OUT/table2.json, OUT/fig15.png (FB residual against
 wall time) and OUT/work_precision.png (velocity error against wall time,
 each solver at the tolerances --sweep).  Velocity errors are against the
 --ref-solver (interior point by default: an independent method) at
---ref-tol, stagnation test off (``--ref-solver none``: no error column, for
-meshes whose reference would take longer than the table); every solver
+--ref-tol, stagnation test off (``--ref-solver none``: no error column;
+``--ref-cache DIR``: the reference is computed once and kept in DIR, for
+meshes whose reference takes longer than the table); every solver
 runs in the same process, one after the other, on the same machine; the
 default solver also runs under ``mpiexec -n 2`` for the parallel speed-up.
 """
@@ -82,6 +83,8 @@ def main():
                         help="keep the rows of other meshes already in OUT/table2.json")
     parser.add_argument("--tol", type=float, default=1e-2, help="FB tolerance (max over points)")
     parser.add_argument("--ref-tol", type=float, default=1e-4, help="FB tolerance of the reference run")
+    parser.add_argument("--ref-cache", metavar="DIR",
+                        help="read the reference velocity from DIR if there, else compute and save it")
     parser.add_argument("--max-it", type=int, default=2000)
     parser.add_argument("--sweep", type=float, nargs="*", default=[1e-1, 1e-3],
                         help="extra tolerances for the work-precision plot (default and interior point)")
@@ -99,10 +102,7 @@ def main():
         linear, disc = linear_solve_time(case)
         ref, reference = None, "none"
         if args.ref_solver != "none":
-            ref, ref_seconds = solve(case, dict(common, petgran_tol=str(args.ref_tol), petgran_stagnation="0",
-                                                petgran_solver=args.ref_solver))
-            print(f"mesh {index + 1}: reference ({args.ref_solver}, FB < {args.ref_tol:g}) in "
-                  f"{ref_seconds:.1f} s", flush=True)
+            ref = reference_solution(args, index + 1, case, disc, common)
             reference = f"{args.ref_solver.replace('_', ' ')}, FB < {args.ref_tol:g}"
         chosen = args.solvers or tuple(SOLVERS)
         runs = [(name, SOLVERS[name], args.tol) for name in chosen]
@@ -134,6 +134,38 @@ def main():
             rows.append(parallel_row(args, vertices, serial, ref))
     rows.sort(key=lambda r: r["mesh"])       # stable: each mesh keeps its run order
     write(args, rows)
+
+
+class Reference:
+    """The reference velocity on the discretisation of the table's runs."""
+
+    def __init__(self, disc, velocity):
+        self.disc, self.velocity = disc, velocity
+
+
+def reference_solution(args, mesh, case, disc, common):
+    """The --ref-solver run at --ref-tol, stagnation test off; with
+    --ref-cache read from (or saved to) DIR/reference-mesh<N>-<solver>-<tol>.npz,
+    checked against the number of velocity dofs."""
+    path = None
+    if args.ref_cache:
+        path = os.path.join(args.ref_cache, f"reference-mesh{mesh}-{args.ref_solver}-{args.ref_tol:g}.npz")
+        if os.path.exists(path):
+            stored = np.load(path)
+            if stored["velocity"].shape != (disc.basis.N,):
+                sys.exit(f"table2: {path} has {stored['velocity'].shape[0]} velocity dofs, the mesh has "
+                         f"{disc.basis.N}: delete it to recompute")
+            print(f"mesh {mesh}: reference read from {path} (computed in {float(stored['seconds']):.1f} s, "
+                  f"FB {float(stored['fb_residual']):.1e})", flush=True)
+            return Reference(disc, stored["velocity"])
+    sol, seconds = solve(case, dict(common, petgran_tol=str(args.ref_tol), petgran_stagnation="0",
+                                    petgran_solver=args.ref_solver))
+    fb = sol.statistics["fischer_burmeister_residual"]
+    print(f"mesh {mesh}: reference ({args.ref_solver}, FB < {args.ref_tol:g}) in {seconds:.1f} s", flush=True)
+    if path:
+        os.makedirs(args.ref_cache, exist_ok=True)
+        np.savez(path, velocity=sol.velocity, seconds=seconds, fb_residual=fb)
+    return Reference(disc, sol.velocity)
 
 
 def velocity_error(velocity, ref, vertices_only=False):

@@ -5,6 +5,7 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from conftest import ROOT
@@ -34,3 +35,20 @@ def test_table2_writes_rows_figures_and_errors(tmp_path, reference):
         assert 1e-4 < row["velocity_error"] < 5e-2
     line = next(l for l in (tmp_path / "table2.md").read_text().splitlines() if l.startswith("| 1 |"))
     assert len(line.strip("|").split("|")) == 18
+
+
+def test_table2_reference_cache_is_written_then_read(tmp_path):
+    cache = tmp_path / "refs"
+    args = ("--ref-solver", "projected_gradient", "--ref-tol", "1e-3", "--ref-cache", str(cache))
+    first = table2(tmp_path / "a", *args)
+    assert first.returncode == 0, first.stderr
+    (stored,) = cache.iterdir()
+    assert stored.name == "reference-mesh1-projected_gradient-0.001.npz"
+    second = table2(tmp_path / "b", *args)
+    assert second.returncode == 0, second.stderr
+    assert f"reference read from {stored}" in second.stdout
+    errors = [json.loads((tmp_path / d / "table2.json").read_text())["rows"][0]["velocity_error"] for d in "ab"]
+    assert errors[0] == errors[1] and errors[0] > 0
+    np.savez(stored, velocity=np.zeros(3), seconds=1.0, fb_residual=0.0)     # another mesh's file
+    third = table2(tmp_path / "c", *args)
+    assert third.returncode != 0 and "delete it to recompute" in third.stderr

@@ -8,6 +8,7 @@ non-solution pairs of every regime.
 import numpy as np
 import pytest
 
+from petgran import kernels
 from petgran import rheology as rh
 
 DIMS = [2, 3]
@@ -220,23 +221,6 @@ def test_projection_per_point_parameters_match_scalar_calls(d):
     batch = rh.project_cone(x, mu, bi)
     for i in range(n):
         np.testing.assert_array_equal(batch[i], rh.project_cone(x[i : i + 1], mu[i], bi[i])[0])
-
-
-@pytest.mark.parametrize("d", DIMS)
-def test_friction_cone_kernel_equals_projection_when_bi_is_zero(d):
-    rng = rng_for(d, 7)
-    s = rh.stress_size(d)
-    mu, _ = parameters(rng, N_POINTS, ["cone", "ray"])
-    x = random_points(rng, N_POINTS, s)
-    z = sample_in_cone(rng, N_POINTS, s, mu, np.zeros(N_POINTS))
-    for points in (x, z, np.zeros((N_POINTS, s))):
-        np.testing.assert_allclose(rh.project_friction_cone(points, mu), rh.project_cone(points, mu, 0.0),
-                                   rtol=1e-14, atol=1e-14)
-    e = unit_vectors(rng, 1, s - 1)[0]
-    for mu_c, bi_c, (x_n, x_t), (p_n, p_t) in HAND_CASES.values():
-        if bi_c == 0:
-            p = rh.project_friction_cone(np.r_[x_n, x_t * e][None], np.array([mu_c]))
-            np.testing.assert_allclose(p[0], np.r_[p_n, p_t * e], atol=1e-14)
 
 
 # ------------------------------------------------------------ law and residuals
@@ -462,6 +446,83 @@ def test_formulations_agree_on_random_pairs(d):
     np.testing.assert_array_equal(ac_zero, law)
     np.testing.assert_array_equal(ds_zero, law)
     assert np.all(law[:N_POINTS]) and not np.any(law[N_POINTS:])
+
+
+# ------------------------------------------------------- compiled kernels (Bi = 0 and f_AC)
+
+
+def per_point(kernel, *arrays):
+    """A max-norm kernel evaluated on every point alone."""
+    n = len(arrays[0])
+    return np.array([kernel(*(a[i : i + 1] for a in arrays)) for i in range(n)])
+
+
+def kernel_inputs(d, salt):
+    """Random pairs, constructed solutions and non-solutions, per-point ξ."""
+    rng = rng_for(d, salt)
+    s = rh.stress_size(d)
+    mu, bi = parameters(rng, N_POINTS, GENERIC)
+    lam, gamma = random_points(rng, N_POINTS, s), random_points(rng, N_POINTS, s)
+    pairs = [(lam, gamma, mu, bi)]
+    pairs += list(solution_regimes(rng, N_REGIME, s).values())
+    pairs += list(non_solution_regimes(rng, N_REGIME, s).values())
+    lam, gamma, mu, bi = (np.concatenate(parts) for parts in zip(*pairs))
+    zero = np.zeros((4, s))
+    zero[1, 0] = zero[2, 1] = 1.0            # the apex, an axis point, a pure tangent
+    lam, gamma = np.r_[lam, zero], np.r_[gamma, zero[::-1]]
+    mu, bi = np.r_[mu, np.ones(4)], np.r_[bi, np.zeros(4)]
+    return lam, gamma, mu, bi, rng.uniform(0.1, 7.0, len(mu))
+
+
+@pytest.mark.parametrize("d", DIMS)
+def test_projection_kernel_equals_projection_when_bi_is_zero(d):
+    lam, _, mu, _, _ = kernel_inputs(d, 11)
+    mu = np.where(mu > 0, mu, 0.5)
+    z = sample_in_cone(rng_for(d, 12), N_POINTS, lam.shape[1], mu[:N_POINTS], np.zeros(N_POINTS))
+    for points, m in ((lam, mu), (z, mu[:N_POINTS])):
+        projected = points.copy()
+        kernels.project_friction_cone(projected, m)
+        np.testing.assert_allclose(projected, rh.project_cone(points, m, 0.0), rtol=1e-14, atol=1e-14)
+    e = unit_vectors(rng_for(d, 13), 1, lam.shape[1] - 1)[0]
+    for mu_c, bi_c, (x_n, x_t), (p_n, p_t) in HAND_CASES.values():
+        if bi_c == 0:
+            p = np.r_[x_n, x_t * e][None]
+            kernels.project_friction_cone(p, np.array([mu_c]))
+            np.testing.assert_allclose(p[0], np.r_[p_n, p_t * e], atol=1e-14)
+
+
+@pytest.mark.parametrize("d", DIMS)
+def test_residual_kernels_equal_rheology(d):
+    lam, gamma, mu, bi, xi = kernel_inputs(d, 14)
+    ac = norms(rh.f_ac(lam, gamma, mu, bi, xi_n=xi, xi_t=xi))
+    np.testing.assert_allclose(per_point(kernels.alart_curnier, lam, gamma, xi, mu, bi), ac,
+                               rtol=1e-12, atol=ROUNDING)
+    cone = (bi == 0) & (mu > 0)
+    lam, gamma, mu, xi = lam[cone], gamma[cone], mu[cone], xi[cone]
+    fb = norms(rh.fischer_burmeister(lam, gamma, mu, xi))
+    np.testing.assert_allclose(per_point(kernels.fischer_burmeister, lam, gamma, xi, mu), fb,
+                               rtol=1e-12, atol=ROUNDING)
+    step = norms(rh.project_cone(lam - xi[:, None] * gamma, mu, 0.0) - lam)
+    np.testing.assert_allclose(per_point(kernels.inner_residual, lam, gamma, xi, mu), step,
+                               rtol=1e-12, atol=ROUNDING)
+    assert kernels.fischer_burmeister(lam, gamma, xi, mu) == pytest.approx(fb.max(), rel=1e-12)
+    assert min(fb.max(), step.max()) > NONZERO           # the maximum is not trivially 0
+
+
+@pytest.mark.parametrize("where", [0, 7, -1])
+def test_residual_kernels_keep_a_nan(where):
+    lam, gamma, mu, bi, xi = kernel_inputs(2, 15)
+    lam[where, 1] = np.nan
+    assert np.isnan(kernels.alart_curnier(lam, gamma, xi, mu, bi))
+    assert np.isnan(kernels.inner_residual(lam, gamma, xi, mu))
+    assert np.isnan(kernels.fischer_burmeister(lam, gamma, xi, np.where(mu > 0, mu, 1.0)))
+
+
+def test_residual_kernels_of_no_points_are_zero():
+    empty, none = np.zeros((0, 3)), np.zeros(0)
+    assert kernels.alart_curnier(empty, empty, none, none, none) == 0.0
+    assert kernels.inner_residual(empty, empty, none, none) == 0.0
+    assert kernels.fischer_burmeister(empty, empty, none, none) == 0.0
 
 
 # ------------------------------------------------------------------ misc and API
