@@ -31,7 +31,7 @@ Mesh 4).
 import numpy as np
 from petsc4py import PETSc
 
-from . import options
+from . import kernels, options
 from .errors import InputError
 
 METHODS = ("apgd", "spg", "pg")
@@ -178,10 +178,7 @@ class ProjectedGradient:
     def _projected_direction(self, base, gradient):
         """x = Π_K(base − ξ M gradient), d = x − base, Wd."""
         v = self.work
-        v["Mg"].pointwiseMult(v["metric"], gradient)
-        v["x"].waxpy(-self.step, v["Mg"], base)
-        self.law.project(v["x"])
-        v["d"].waxpy(-1.0, base, v["x"])
+        self.law.projected_step(self.step, base, gradient, v["metric"], v["x"], v["d"])
         self.W.mult(v["d"], v["Wd"])
         return v["d"], v["Wd"]
 
@@ -205,9 +202,8 @@ class ProjectedGradient:
         y, Wy, gy = v["y"], v["Wy"], v["g"]
         theta_next = 0.5 * (1.0 + np.sqrt(1.0 + 4.0 * theta ** 2))
         beta = (theta - 1.0) / theta_next
-        y.waxpy(-1.0, v["prev"], lam), Wy.waxpy(-1.0, v["Wprev"], Wlam)
-        y.aypx(beta, lam), Wy.aypx(beta, Wlam)           # y = λ + β(λ − λ_prev)
-        gy.waxpy(1.0, Wy, c)
+        # y = λ + β(λ − λ_prev), Wy likewise, gy = Wy + c: one pass (kernels)
+        kernels.extrapolate(beta, *(u.array for u in (lam, v["prev"], Wlam, v["Wprev"], c, y, Wy, gy)))
         for _ in range(MAX_BACKTRACKS):
             d, Wd = self._projected_direction(y, gy)
             if d.dot(Wd) <= self._metric_dot("metric_inv", d, d) / self.step:

@@ -1,6 +1,8 @@
-"""Compiled pointwise kernels of the frictional law (Bi = 0), the inner loop's hot spots.
+"""Compiled kernels of the inner loop's hot spots: the frictional law
+(Bi = 0), the f_AC residual (any Bi) and the fused vector updates of an
+APGD step.
 
-Each kernel is the closed form of :mod:`rheology` written as one loop over
+Each pointwise kernel is the closed form of :mod:`rheology` written as one loop over
 the points of an (n, s) array, s = 3 or 6, fused with the max-norm
 reduction where the caller only needs the maximum, so that no (n, s)
 temporary is made.  numpy spends most of its time on the short last axis:
@@ -10,6 +12,9 @@ beside another job): projection 24.9 → 2.8 ms, inner residual 29.9 → 3.7,
 Fischer-Burmeister residual 70.9 → 7.2, Alart-Curnier residual 22.1 → 2.0.
 Compiled by numba on first use (about 1.5 s) and cached on disk
 (``cache=True``); tests/test_rheology.py checks them against rheology.
+The fused APGD updates do in one pass each what five PETSc calls (the
+extrapolation) and three (around the projection) did (silo
+Mesh 4: 62.3 → 61.0 s, the same iterates).
 """
 import numpy as np
 from numba import njit
@@ -124,3 +129,33 @@ def alart_curnier(lam, gamma, xi, mu, bi):
             norm2 += ((lam[i, k] - xi[i] * gamma[i, k]) * scale - lam[i, k]) ** 2
         largest = _max(largest, norm2)
     return np.sqrt(largest)
+
+
+# -- fused vector updates of the APGD step (inner.py), in the order of the
+# PETSc calls they replace so that every iterate is the same to the last bit
+
+
+@njit(cache=True)
+def extrapolate(beta, lam, prev, Wlam, Wprev, c, y, Wy, gy):
+    """y = λ + β(λ − λ_prev), Wy likewise, gy = Wy + c (flat arrays)."""
+    for j in range(lam.shape[0]):
+        y[j] = lam[j] + beta * (lam[j] - prev[j])
+        Wy[j] = Wlam[j] + beta * (Wlam[j] - Wprev[j])
+        gy[j] = Wy[j] + c[j]
+
+
+@njit(cache=True)
+def projected_step(step, base, gradient, metric, mu, x, d):
+    """x = Π_K(base − ξ M gradient), d = x − base, on (n, s) arrays."""
+    size = base.shape[1]
+    for i in range(base.shape[0]):
+        t2 = 0.0
+        for k in range(size):
+            x[i, k] = -step * (metric[i, k] * gradient[i, k]) + base[i, k]
+            if k > 0:
+                t2 += x[i, k] * x[i, k]
+        x[i, 0], scale = _cone_scaling(x[i, 0], np.sqrt(t2), mu[i])
+        for k in range(size):
+            if k > 0:
+                x[i, k] *= scale
+            d[i, k] = x[i, k] - base[i, k]

@@ -45,6 +45,16 @@ class Law:
         else:
             blocks[:] = rheology.project_cone(blocks, self.mu, self.bi)
 
+    def projected_step(self, step, base, gradient, metric, x, d):
+        """x ← Π_K(base − ξ M gradient), d ← x − base (Vecs; M = diag(metric))."""
+        if self.frictional:
+            kernels.projected_step(step, *(self._blocks(u) for u in (base, gradient, metric)), self.mu,
+                                   self._blocks(x), self._blocks(d))
+            return
+        trial = self._blocks(base) - step * (self._blocks(metric) * self._blocks(gradient))
+        self._blocks(x)[:] = rheology.project_cone(trial, self.mu, self.bi)
+        d.waxpy(-1.0, base, x)
+
     def shift(self, gamma):
         """(s; 0) with s = μ‖γ_T‖ (Alg. 1), as an array of owned blocks."""
         blocks = self._blocks(gamma)

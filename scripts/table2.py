@@ -40,8 +40,6 @@ SOLVERS = {
     "apgd, inner factor 0.05": {"petgran_inner_factor": "0.05"},
     "apgd, warm start previous": {"petgran_warm_start": "previous"},
     "apgd, no outer check": {"petgran_inner_outer_check": "0"},
-    "apgd, previous + no outer check (old default)": {"petgran_warm_start": "previous",
-                                                      "petgran_inner_outer_check": "0"},
     "apgd, CG + BoomerAMG": {"petgran_A_ksp_type": "cg", "petgran_A_pc_type": "hypre"},
     "spg": {"petgran_inner_method": "spg"},
     "pg": {"petgran_inner_method": "pg"},

@@ -509,6 +509,23 @@ def test_residual_kernels_equal_rheology(d):
     assert min(fb.max(), step.max()) > NONZERO           # the maximum is not trivially 0
 
 
+@pytest.mark.parametrize("d", DIMS)
+def test_fused_apgd_updates_equal_their_formulas(d):
+    lam, gamma, mu, _, xi = kernel_inputs(d, 16)
+    mu = np.where(mu > 0, mu, 0.5)
+    metric = np.repeat(xi[:, None], lam.shape[1], axis=1)
+    x, step = np.empty_like(lam), np.empty_like(lam)
+    kernels.projected_step(0.7, lam, gamma, metric, mu, x, step)
+    np.testing.assert_allclose(x, rh.project_cone(lam - 0.7 * metric * gamma, mu, 0.0), rtol=1e-14, atol=1e-14)
+    np.testing.assert_array_equal(step, x - lam)
+    flat = [a.ravel().copy() for a in (lam, gamma, x, metric, step)]
+    y, Wy, gy = (np.empty_like(flat[0]) for _ in range(3))
+    kernels.extrapolate(0.3, *flat, y, Wy, gy)
+    np.testing.assert_array_equal(y, flat[0] + 0.3 * (flat[0] - flat[1]))
+    np.testing.assert_array_equal(Wy, flat[2] + 0.3 * (flat[2] - flat[3]))
+    np.testing.assert_array_equal(gy, Wy + flat[4])
+
+
 @pytest.mark.parametrize("where", [0, 7, -1])
 def test_residual_kernels_keep_a_nan(where):
     lam, gamma, mu, bi, xi = kernel_inputs(2, 15)
