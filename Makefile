@@ -41,16 +41,17 @@ convergence: setup
 
 # Table 2 / Fig. 15 of the paper on the creeping silo: the committed bench/ files (QUICK=1: Meshes 1-2).
 # Meshes 3-4 run the default and its single deviations (Meshes 1-2 run every solver of the script).
-APGD_VARIANTS := "apgd (default)" "apgd, inner factor 0.05" "apgd, warm start previous" "apgd, no outer check"
+APGD_VARIANTS := "apgd (default)" "apgd, inner factor 0.3" "apgd, inner factor 0.5" \
+                 "apgd, warm start previous" "apgd, no outer check"
 # Mesh 2's reference is the default solver at FB < 1e-3 (the interior point needs minutes there);
-# Mesh 3's is the interior point at FB < 1e-3, computed once (about 1.5 h) and kept in $(OUT)/references;
+# Mesh 3's is the interior point at FB < 2e-3 (it stalls near 1.1e-3), computed once (about 40 min) and kept in $(OUT)/references;
 # Mesh 4 has no reference run (it would outlast the table): no velocity-error column there.
 bench-table2 bench-fig15: setup
 	$(PY) scripts/table2.py --out bench --meshes 1
 	$(PY) scripts/table2.py --out bench --meshes 2 --ref-solver projected_gradient --ref-tol 1e-3 --sweep 0.1 --append
 	$(if $(QUICK),,$(PY) scripts/table2.py --out bench --meshes 4 --solvers $(APGD_VARIANTS) --ref-solver none --sweep --append)
 	$(if $(QUICK),,$(PY) scripts/table2.py --out bench --meshes 3 --solvers $(APGD_VARIANTS) "interior point (Clarabel)" \
-	  --ref-solver interior_point --ref-tol 1e-3 --ref-cache $(OUT)/references --sweep --append)
+	  --ref-solver interior_point --ref-tol 2e-3 --ref-cache $(OUT)/references --sweep --append)
 
 clean:
 	rm -rf $(OUT) .pytest_cache

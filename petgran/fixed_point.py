@@ -29,6 +29,10 @@ from .errors import ConvergenceError, InputError
 from .inner import Reason
 
 PREFIX = "petgran_"
+# Silo, FB < 1e-2, seven meshes of 2500-41509 vertices, Delassus products in all:
+# factor 0.1: 2827, 0.2: 2633, 0.3: 2088, 0.5: 1447, and 0.7 stalls on three of them;
+# but at FB < 1e-3 on Mesh 1 0.3 needs 67 fixed-point iterations (0.1: 23) and 0.5
+# stalls, so the default stays 0.1 (README: looser factors for loose tolerances).
 DEFAULT_INNER_FACTOR = 0.1
 DEFAULT_STAGNATION = 30      # iterations without a 10% gain on the best residual
 STAGNATION_GAIN = 0.9
