@@ -159,3 +159,15 @@ def projected_step(step, base, gradient, metric, mu, x, d):
             if k > 0:
                 x[i, k] *= scale
             d[i, k] = x[i, k] - base[i, k]
+
+
+def compile_all():
+    """Compile every kernel (or read it from the cache) on one-point arrays,
+    so that a timed run does not include it (scripts/table2.py)."""
+    one, row = np.ones((1, 3)), np.ones(1)
+    project_friction_cone(one.copy(), row)
+    inner_residual(one, one, row, row)
+    fischer_burmeister(one, one, row, row)
+    alart_curnier(one, one, row, row, row)
+    extrapolate(0.5, *(np.ones(3) for _ in range(8)))
+    projected_step(0.5, one, one, one, row, np.empty((1, 3)), np.empty((1, 3)))
