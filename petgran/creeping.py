@@ -10,6 +10,7 @@ import numpy as np
 from petsc4py import PETSc
 
 from . import discretisation as fem
+from . import kernels
 from . import mesh as meshes
 from . import options
 from .algebra import Layout
@@ -53,6 +54,7 @@ def solve_creeping(case, comm=None):
     ``projected_gradient`` (the dual fixed point with the TAO inner solver,
     default) or ``interior_point`` (the primal Alg. 3 with Clarabel)."""
     comm = comm or PETSc.COMM_WORLD
+    kernels.compile_all()       # outside the timings: 0.3 s from numba's cache, 1.5 s without
     timings, start = {}, time.perf_counter()
     rheo = case["rheology"]
     disc, system = discretise_case(case)

@@ -163,7 +163,7 @@ def projected_step(step, base, gradient, metric, mu, x, d):
 
 def compile_all():
     """Compile every kernel (or read it from the cache) on one-point arrays,
-    so that a timed run does not include it (scripts/table2.py)."""
+    so that the timings of a solve do not include it (creeping.py)."""
     one, row = np.ones((1, 3)), np.ones(1)
     project_friction_cone(one.copy(), row)
     inner_residual(one, one, row, row)

@@ -28,7 +28,7 @@ petsc4py.init(sys.argv[:1])
 
 import numpy as np  # noqa: E402
 
-from petgran import case as cases, creeping, discretisation as fem, kernels, options  # noqa: E402
+from petgran import case as cases, creeping, discretisation as fem, options  # noqa: E402
 from petgran.errors import ConvergenceError  # noqa: E402
 from petgran.output import machine  # noqa: E402
 
@@ -91,7 +91,6 @@ def main():
     args = parser.parse_args()
     os.makedirs(args.out, exist_ok=True)
     numbers = args.meshes or ((1, 2) if args.quick else (1, 2, 3, 4))
-    kernels.compile_all()           # the numba compilation is not part of any timing
     rows = []
     if args.append and os.path.exists(os.path.join(args.out, "table2.json")):
         with open(os.path.join(args.out, "table2.json")) as handle:
