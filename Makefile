@@ -41,7 +41,7 @@ convergence: setup
 
 # Table 2 / Fig. 15 of the paper on the creeping silo: the committed bench/ files (QUICK=1: Meshes 1-2).
 # Meshes 3-4 run the default and its single deviations (Meshes 1-2 run every solver of the script).
-APGD_VARIANTS := "apgd (default)" "apgd, inner factor 0.3" "apgd, inner factor 0.5" \
+APGD_VARIANTS := "apgd (default)" "apgd, inner factor 0.1 (previous default)" "apgd, inner factor 0.5" \
                  "apgd, warm start previous" "apgd, no outer check"
 # Mesh 2's reference is the default solver at FB < 1e-3 (the interior point needs minutes there);
 # Mesh 3's is the interior point at FB < 2e-3 (it stalls near 1.1e-3), computed once (about 40 min) and kept in $(OUT)/references;

@@ -37,7 +37,7 @@ PAPER = {"mosek": (71, 116, 564, 6281), "mosek_its": (100, 29, 23, 17),
          "spg": (13, 69, 144, 1098), "spg_its": (88, 79, 33, 47)}
 SOLVERS = {
     "apgd (default)": {},
-    "apgd, inner factor 0.3": {"petgran_inner_factor": "0.3"},
+    "apgd, inner factor 0.1 (previous default)": {"petgran_inner_factor": "0.1"},
     "apgd, inner factor 0.5": {"petgran_inner_factor": "0.5"},
     "apgd, warm start previous": {"petgran_warm_start": "previous"},
     "apgd, no outer check": {"petgran_inner_outer_check": "0"},

@@ -57,7 +57,10 @@ def test_every_dual_method_matches_the_interior_point_baseline(petsc_options, me
     ip = interior_point()
     assert dual.statistics["fischer_burmeister_residual"] < tol
     assert ip.statistics["fischer_burmeister_residual"] < FB_TOL
-    assert dual.statistics["fixed_point_iterations"] <= 60
+    # inner solves to 0.3 x the outer residual: more, cheaper, fixed-point iterations
+    # (apgd at FB < 1e-3: 67, and 1821 products; with factor 0.1, 23 and 1769)
+    assert dual.statistics["fixed_point_iterations"] <= 100
+    assert dual.statistics["delassus_products"] <= 2500
     # the velocities agree to the size the tolerances allow
     assert relative_difference(dual.velocity, ip.velocity) < agreement
     assert np.abs(ip.velocity).max() > 0.1          # the silo does flow
@@ -137,7 +140,10 @@ def test_high_reynolds_number_scales_the_velocity(petsc_options):
     slow = solve_creeping(silo())
     fast = solve_creeping(silo("rheology.re=1000.0"))
     assert fast.statistics["fischer_burmeister_residual"] < 1e-3
-    assert abs(fast.statistics["fixed_point_iterations"] - slow.statistics["fixed_point_iterations"]) <= 2
+    # the same iterates up to rounding, which the fixed point amplifies over its
+    # 60-odd iterations at FB < 1e-3 (measured: 64 and 67): within 10 %
+    its = slow.statistics["fixed_point_iterations"], fast.statistics["fixed_point_iterations"]
+    assert abs(its[0] - its[1]) <= 0.1 * its[0]
     assert relative_difference(fast.velocity / 1000.0, slow.velocity) < 1e-2
 
 
