@@ -44,7 +44,7 @@ convergence: setup
 APGD_VARIANTS := "apgd (default)" "apgd, inner factor 0.1 (previous default)" "apgd, inner factor 0.5" \
                  "apgd, warm start previous" "apgd, no outer check"
 # Mesh 2's reference is the default solver at FB < 1e-3 (the interior point needs minutes there);
-# Mesh 3's is the interior point at FB < 2e-3 (it stalls near 1.1e-3), computed once (about 40 min) and kept in $(OUT)/references;
+# Mesh 3's is the interior point at FB < 2e-3 (it stalls near 1.1e-3), computed once (25 min) and kept in $(OUT)/references;
 # Mesh 4 has no reference run (it would outlast the table): no velocity-error column there.
 bench-table2 bench-fig15: setup
 	$(PY) scripts/table2.py --out bench --meshes 1

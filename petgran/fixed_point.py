@@ -75,7 +75,7 @@ class SecantWarmStart:
     so with the last two pairs (s_{k-1}, λ_{k-1}), (s_k, λ_k) and the next
     shift s, λ_start = Π_K(λ_k + β(λ_k − λ_{k-1})), β = ⟨Δs, s − s_k⟩ / ‖Δs‖²
     (the secant along the last step; Δs = s_k − s_{k-1}, sums over ranks).
-    Silo, FB < 1e-2, Delassus products against `previous` (Table 2, same
+    Silo, FB < 1e-2, inner factor 0.1, Delassus products against `previous` (Table 2, same
     run): 259 → 264 (Mesh 1), 296 → 327 (Mesh 2), 1598 → 544 (Mesh 4,
     where `previous` wanders near the tolerance for 26 iterations)."""
 

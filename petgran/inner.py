@@ -24,7 +24,7 @@ at most ``-petgran_inner_tao_max_it`` iterations, or — every
 ``-petgran_inner_outer_check`` iterations (default 5, 0: never) — the outer
 loop's own stopping test passing at the current λ (reason CONVERGED_USER,
 that λ returned): the last inner solve of a Cadoux loop then ends as soon
-as the whole problem is solved (silo, FB < 1e-2, Table 2, same run:
+as the whole problem is solved (silo, FB < 1e-2, inner factor 0.1, Table 2:
 Delassus products 417 → 327 on Mesh 2, 671 → 633 on Mesh 3, 565 → 544 on
 Mesh 4).
 """
