@@ -40,16 +40,21 @@ def _cone_scaling(x_n, t, m):
 
 
 @njit(cache=True)
+def _project_row(x, i, m):
+    """In place: x[i] ← Π_{K_μ}(x[i]), μ = m."""
+    t2 = 0.0
+    for k in range(1, x.shape[1]):
+        t2 += x[i, k] * x[i, k]
+    x[i, 0], scale = _cone_scaling(x[i, 0], np.sqrt(t2), m)
+    for k in range(1, x.shape[1]):
+        x[i, k] *= scale
+
+
+@njit(cache=True)
 def project_friction_cone(x, mu):
     """In place: x[i] ← Π_{K_μi}(x[i]) for every point (eq. 16 with Bi = 0)."""
-    size = x.shape[1]
     for i in range(x.shape[0]):
-        t2 = 0.0
-        for k in range(1, size):
-            t2 += x[i, k] * x[i, k]
-        x[i, 0], scale = _cone_scaling(x[i, 0], np.sqrt(t2), mu[i])
-        for k in range(1, size):
-            x[i, k] *= scale
+        _project_row(x, i, mu[i])
 
 
 @njit(cache=True)
@@ -149,15 +154,10 @@ def projected_step(step, base, gradient, metric, mu, x, d):
     """x = Π_K(base − ξ M gradient), d = x − base, on (n, s) arrays."""
     size = base.shape[1]
     for i in range(base.shape[0]):
-        t2 = 0.0
         for k in range(size):
             x[i, k] = -step * (metric[i, k] * gradient[i, k]) + base[i, k]
-            if k > 0:
-                t2 += x[i, k] * x[i, k]
-        x[i, 0], scale = _cone_scaling(x[i, 0], np.sqrt(t2), mu[i])
+        _project_row(x, i, mu[i])
         for k in range(size):
-            if k > 0:
-                x[i, k] *= scale
             d[i, k] = x[i, k] - base[i, k]
 
 

@@ -69,21 +69,21 @@ class Law:
         return (total / count) / self.weights
 
     def global_max(self, local):
-        value = float(local.max()) if len(local) else 0.0
-        return self.comm.allreduce(value, op=MPI.MAX)
+        """Max over ranks of per-point values or of a rank's own maximum (≥ 0; 0 for no points)."""
+        return self.comm.allreduce(float(np.max(local, initial=0.0)), op=MPI.MAX)
 
     def inner_residual(self, lam, gradient):
         """max_q ‖Π_K(λ_q − ξ_q g_q) − λ_q‖: zero at the SOCQP optimum (37/43)."""
         lb, gb = self._blocks(lam), self._blocks(gradient)
         if self.frictional:
-            return self.comm.allreduce(kernels.inner_residual(lb, gb, self.xi, self.mu), op=MPI.MAX)
+            return self.global_max(kernels.inner_residual(lb, gb, self.xi, self.mu))
         step = rheology.project_cone(lb - self.xi[:, None] * gb, self.mu, self.bi) - lb
         return self.global_max(np.linalg.norm(step, axis=1))
 
     def alart_curnier(self, lam, gamma):
         """max_q ‖f_AC(λ_q, γ_q)‖ (Def. 2), the outer stopping criterion."""
-        local = kernels.alart_curnier(self._blocks(lam), self._blocks(gamma), self.xi, self.mu, self.bi)
-        return self.comm.allreduce(local, op=MPI.MAX)
+        return self.global_max(kernels.alart_curnier(self._blocks(lam), self._blocks(gamma),
+                                                     self.xi, self.mu, self.bi))
 
     def de_saxce(self, lam, gamma):
         """max_q ‖f_DS(λ_q, γ_q)‖ (Def. 3)."""
@@ -105,5 +105,5 @@ class Law:
         (Bi > 0 or μ = 0 somewhere)."""
         if not self.fb_defined:
             return None
-        local = kernels.fischer_burmeister(self._blocks(lam), self._blocks(gamma), self.xi, self.mu)
-        return self.comm.allreduce(local, op=MPI.MAX)
+        return self.global_max(kernels.fischer_burmeister(self._blocks(lam), self._blocks(gamma),
+                                                          self.xi, self.mu))
