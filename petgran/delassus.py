@@ -14,6 +14,9 @@ from .errors import ConvergenceError
 
 PREFIX = "petgran_A_"
 DEFAULT_RTOL = 1e-10
+# CHOLMOD orders A itself (AMD or METIS, whichever fills less), so PETSc's own
+# ordering is wasted: 0.35 s on the silo Mesh 4 for the same factor (README)
+NATURAL = "natural"
 
 
 def velocity_solver(A):
@@ -36,6 +39,7 @@ def velocity_solver(A):
         if PETSc.Options().getString(PREFIX + "redundant_pc_type", "cholesky") == "cholesky":
             options.set_default(PREFIX + "redundant_pc_type", "cholesky")
             options.set_default(PREFIX + "redundant_pc_factor_mat_solver_type", "cholmod")
+            options.set_default(PREFIX + "redundant_pc_factor_mat_ordering_type", NATURAL)
     else:
         ksp.getPC().setType(PETSc.PC.Type.CHOLESKY)
     ksp.setTolerances(rtol=DEFAULT_RTOL)
@@ -54,6 +58,8 @@ def velocity_solver(A):
             pc.setFactorSolverType("mumps")
         elif pc.getType() == PETSc.PC.Type.CHOLESKY:
             pc.setFactorSolverType("cholmod")
+            if not PETSc.Options().hasName(PREFIX + "pc_factor_mat_ordering_type"):
+                pc.setFactorOrdering(NATURAL)
     ksp.setUp()
     return ksp
 

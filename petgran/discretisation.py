@@ -17,9 +17,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-from skfem import (Basis, BilinearForm, ElementTriP1, ElementTriP2, ElementTriP3,
+from skfem import (Basis, ElementTriP1, ElementTriP2, ElementTriP3,
                    ElementTriP4, ElementVector, FacetBasis, LinearForm)
-from skfem.helpers import ddot, div, dot, sym_grad
+from skfem.helpers import div, sym_grad
 from skfem.quadrature import get_quadrature
 from skfem.refdom import RefTri
 
@@ -102,6 +102,32 @@ def _strain_vectors(basis):
     return np.array(out)
 
 
+def _element_gram(basis, terms):
+    """The matrix of Σ_k c_k ∫ f_k(φ_j) · f_k(φ_i), as CSR; ``terms`` are pairs
+    (f_k, c_k) with f_k a field of a basis function (value, divergence,
+    symmetric gradient).  Each f_k is evaluated once per local basis function
+    and each pair i ≤ j contracted once: on the silo Mesh 4 this takes half
+    the time of scikit-fem's BilinearForm, which evaluates the whole form for
+    each of the 144 pairs of P2 vector functions (1.2 s against 2.2 s).
+    """
+    terms = [(f, c) for f, c in terms if c != 0.0]
+    shape = basis.dx.shape                                   # (n_el, n_qp)
+    parts = [[np.reshape(f(field[0]), (-1, *shape)) for f, _ in terms] for field in basis.basis]
+    fields = [np.concatenate(p) for p in parts]              # (components, n_el, n_qp) each
+    weights = np.concatenate([np.full(len(p), c) for p, (_, c) in zip(parts[0], terms)])
+    weights = weights[:, None, None] * basis.dx
+    n = len(fields)
+    local = np.empty((shape[0], n, n))
+    for i in range(n):
+        weighted = weights * fields[i]
+        for j in range(i, n):
+            local[:, i, j] = local[:, j, i] = np.einsum("ceq,ceq->e", weighted, fields[j])
+    dofs = basis.element_dofs.T                              # (n_el, n)
+    rows = np.broadcast_to(dofs[:, :, None], local.shape)
+    cols = np.broadcast_to(dofs[:, None, :], local.shape)
+    return sp.coo_matrix((local.ravel(), (rows.ravel(), cols.ravel())), shape=(basis.N, basis.N)).tocsr()
+
+
 def _reference_values(order, points):
     """Scalar Lagrange P_order basis on the reference triangle at ``points``:
     (n_loc, n_points)."""
@@ -117,7 +143,7 @@ def _constraint_operator(mesh, pair):
     strain = _strain_vectors(strain_basis)                    # (n_v, n_el, n_p, s)
     phi = _reference_values(pair.stress_order, qpoints)       # (n_s, n_p)
     # B_e[i, c, n] = ∫_e α_i · 2 χ⁻¹(D(φ_n))_c   (the 2 is ⟨·,·⟩ = :/2)
-    b_local = np.einsum("ip,ep,nepc->eicn", phi, 2.0 * strain_basis.dx, strain)
+    b_local = np.einsum("ip,nepc->eicn", phi, strain * (2.0 * strain_basis.dx)[None, :, :, None])
     n_el, n_s, s, n_v = b_local.shape
     cols = np.broadcast_to(strain_basis.element_dofs.T[:, None, None, :], b_local.shape)
 
@@ -129,7 +155,8 @@ def _constraint_operator(mesh, pair):
         h_local = np.einsum("iq,eicn->eqcn", np.linalg.inv(r), b_local)   # R^{-T} B_e
         rows = (np.arange(n_el)[:, None, None, None] * n_s
                 + np.arange(n_s)[None, :, None, None]) * s + np.arange(s)[None, None, :, None]
-        cbasis = Basis(mesh, velocity, quadrature=(cpoints, cweights))
+        cbasis = (strain_basis if pair.constraint_rule_order == pair.strain_rule_order
+                  else Basis(mesh, velocity, quadrature=(cpoints, cweights)))
         coords = np.moveaxis(np.asarray(cbasis.global_coordinates()), 0, -1).reshape(-1, mesh.dim())
         weights = cbasis.dx.reshape(-1)
         elements = np.repeat(np.arange(n_el), n_s)
@@ -178,18 +205,13 @@ def discretise(mesh, element, re, bulk=1.0, gravity=(0.0, -1.0), boundaries=None
     viscous_factor, divergence_factor = 2.0 / re, (bulk - 1.0) / d
     g = np.asarray(gravity, dtype=float)
 
-    @BilinearForm
-    def viscous(u, v, w):
-        # a(u, v) = 2/Re ∫ D⁰(u):D⁰(v) + (b/d) div u div v  (Prop. 1)
-        return (viscous_factor * (ddot(sym_grad(u), sym_grad(v))
-                                  + divergence_factor * div(u) * div(v))
-                + inverse_dt * dot(u, v))
-
     @LinearForm
     def body_force(v, w):
         return g[0] * v[0] + g[1] * v[1]
 
-    A = viscous.assemble(basis).tocsr()
+    # a(u, v) = 2/Re ∫ D⁰(u):D⁰(v) + (b/d) div u div v  (Prop. 1), plus M/Δt (§5.2)
+    A = _element_gram(basis, [(sym_grad, viscous_factor), (div, viscous_factor * divergence_factor),
+                              (np.asarray, inverse_dt)])  # np.asarray: the value
     l = body_force.assemble(basis)
 
     dirichlet_dofs, dirichlet_values = [], []

@@ -9,7 +9,7 @@ import pytest
 import scipy.sparse.linalg as spla
 from skfem import Basis, ElementTriP1, condense, solve
 from skfem.assembly import BilinearForm
-from skfem.helpers import dot
+from skfem.helpers import ddot, div, dot, sym_grad
 
 from petgran import discretisation as fem
 from petgran import mesh as meshes
@@ -236,6 +236,22 @@ def test_vertex_velocity_of_linear_field():
     disc = fem.discretise(tiny_mesh(0.2), "P2-P1d", re=1.0)
     u = linear_velocity(disc.basis, G)
     np.testing.assert_allclose(fem.vertex_velocity(disc, u), (G @ disc.mesh.p).T, atol=EXACT)
+
+
+@pytest.mark.parametrize("element", PAIRS)
+def test_viscous_matrix_is_scikit_fems_bilinear_form(element):
+    """discretise assembles a(u, v) + M/Δt (Prop. 1, §5.2) element by element
+    itself (for speed); scikit-fem's BilinearForm of the same form agrees."""
+    re, bulk, inverse_dt = 0.5, 0.3, 2.0
+    disc = fem.discretise(tiny_mesh(0.2), element, re=re, bulk=bulk, inverse_dt=inverse_dt)
+
+    @BilinearForm
+    def viscous(u, v, w):
+        return (2.0 / re * (ddot(sym_grad(u), sym_grad(v)) + (bulk - 1.0) / 2 * div(u) * div(v))
+                + inverse_dt * dot(u, v))
+
+    reference = viscous.assemble(disc.basis).toarray()
+    np.testing.assert_allclose(disc.A.toarray(), reference, atol=EXACT * abs(reference).max())
 
 
 def test_mass_term_of_inertia_adds_m_over_dt():
