@@ -6,7 +6,8 @@ iterates of the silo into steady convergence, Anderson depth 5 nearly
 halves their number); λ ← argmin of the SOCQP (37/43) at s (TAO inner
 solver, warm-started by a secant prediction of λ(s) from the last two
 pairs (s, λ) — ``-petgran_warm_start secant``, or ``previous``: the last
-λ — with the adaptive inner tolerance of So-bogus, 0.3·max(tol, min(r, 1));
+λ — with the adaptive inner tolerance of So-bogus, 0.3·max(tol, min(r, 1))
+(0.1· for Bingham fluids, μ = 0);
 the inner solve also ends as soon as the outer test passes, see :mod:`inner`).
 
 Options (prefix ``petgran_``): ``-petgran_tol``, ``-petgran_max_it``,
@@ -21,6 +22,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from mpi4py import MPI
 from petsc4py import PETSc
 
 from . import options
@@ -34,6 +36,12 @@ PREFIX = "petgran_"
 # At FB < 1e-3 on Mesh 1, 0.3 takes 67 cheaper fixed-point iterations where 0.1 takes
 # 23, for about the same products (1821 vs 1769), and 0.5 stalls: 0.3 is the default.
 DEFAULT_INNER_FACTOR = 0.3
+# μ = 0 everywhere (Bingham): the shift vanishes, there is no fixed point to
+# converge and the factor only spaces the restarts of one SOCQP solve, where
+# 0.1 wins: Poiseuille h = 1/32, Bi = 0.3/0.5/0.7/0.9, AC < 1e-6, products
+# 256/28/266/151 against 341/47/286/175 (0.3) and 327/25/235/128 (0.03);
+# at AC < 1e-12 (Bi = 0.5) 44 s against more than 300 s.
+BINGHAM_INNER_FACTOR = 0.1
 DEFAULT_STAGNATION = 30      # iterations without a 10% gain on the best residual
 STAGNATION_GAIN = 0.9
 DEFAULT_TOL = 1e-6
@@ -163,7 +171,9 @@ def solve_dual(W, w, lam, law, tao, context):
     stats and the final γ (a new Vec)."""
     progress = Progress("fixed point")
     mixing = shift_mixing(law.comm)
-    inner_factor = options.get_real(PREFIX, "inner_factor", DEFAULT_INNER_FACTOR,
+    bingham = law.comm.allreduce(not law.mu.any(), op=MPI.LAND)
+    default_factor = BINGHAM_INNER_FACTOR if bingham else DEFAULT_INNER_FACTOR
+    inner_factor = options.get_real(PREFIX, "inner_factor", default_factor,
                                     "inner tolerance = factor * max(tol, min(outer residual, 1))")
     if not inner_factor > 0:
         raise InputError(f"-petgran_inner_factor must be positive, got {inner_factor:g}")

@@ -222,6 +222,18 @@ def test_inner_methods_agree(petsc_options, method):
     assert np.abs(solution.velocity - reference_solution.velocity).max() < 1e-4 * scale
 
 
+@pytest.mark.parametrize("factor, same", [("0.1", True), ("0.3", False)])
+def test_bingham_fluids_default_to_the_inner_factor_0_1(petsc_options, factor, same):
+    """μ = 0: no fixed point to converge, the factor only spaces the restarts
+    of one SOCQP solve and 0.1 wins (fixed_point.BINGHAM_INNER_FACTOR); the
+    frictional default 0.3 takes a different path (here 426 products, not 336)."""
+    _, default, _ = solved(*REFERENCE_RUN, h=1 / 8)
+    petsc_options.set("petgran_inner_factor", factor)
+    explicit = solve_creeping(poiseuille(*REFERENCE_RUN, h=1 / 8))
+    assert (explicit.statistics["delassus_products"] == default.statistics["delassus_products"]) == same
+    assert explicit.statistics["alart_curnier_residual"] < 1e-6
+
+
 def test_velocity_solver_is_a_command_line_choice(petsc_options):
     """CG + BoomerAMG instead of the default factorisation: same flow."""
     _, reference_solution, _ = solved(*REFERENCE_RUN, h=1 / 8)
