@@ -116,6 +116,7 @@ def main():
             except ConvergenceError as err:
                 row.update(status=f"not converged: {err}")
                 rows.append(row)
+                print(f"mesh {index + 1} ({row['vertices']} vertices) {name:28s} FB < {tol:g} {err}", flush=True)
                 continue
             st = sol.statistics
             row.update(status="ok", seconds=seconds, fixed_point_iterations=st["fixed_point_iterations"],
@@ -234,7 +235,8 @@ def write(args, rows):
         head = (f"| {r['mesh']} | {r['vertices']} | {r['velocity_dofs']} | {r['constraint_points']} "
                 f"| {r['solver']} | {r['tol']:g} ")
         if r["status"] != "ok":
-            lines.append(head + f"| {r['status'][:80]} | | | | | | {r['linear_solve_seconds']:.3g} | | "
+            status = r["status"].split(";")[0] + ("; stagnated" if "stagnated" in r["status"] else "")
+            lines.append(head + f"| {status} | | | | | | {r['linear_solve_seconds']:.3g} | | "
                          f"| {paper} | {r['reference']} |")
             continue
         speedup = f"{r['speedup']:.2f}" if r.get("speedup") else ""
