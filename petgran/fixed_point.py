@@ -7,7 +7,7 @@ halves their number); λ ← argmin of the SOCQP (37/43) at s (TAO inner
 solver, warm-started by a secant prediction of λ(s) from the last two
 pairs (s, λ) — ``-petgran_warm_start secant``, or ``previous``: the last
 λ — with the adaptive inner tolerance of So-bogus, 0.3·max(tol, min(r, 1))
-(0.1· for Bingham fluids, μ = 0);
+(0.1· for Bingham fluids, μ = 0, and after a stall);
 the inner solve also ends as soon as the outer test passes, see :mod:`inner`).
 
 Options (prefix ``petgran_``): ``-petgran_tol``, ``-petgran_max_it``,
@@ -44,6 +44,15 @@ DEFAULT_INNER_FACTOR = 0.3
 # 256/28/266/151 against 341/47/286/175 (0.3) and 327/25/235/128 (0.03);
 # at AC < 1e-12 (Bi = 0.5) 44 s against more than 300 s.
 BINGHAM_INNER_FACTOR = 0.1
+# A stall (STALL_WINDOW iterations without a 10% gain on the best residual)
+# means inexact inner solves keep the loop above its tolerance: the factor
+# drops to 0.1 for the rest of the solve.  Silo, FB < 1e-2: the seven meshes
+# above 2036 products in all (Mesh 3 546 -> 494, the others untouched); Mesh 4
+# without the outer check converges (2386 products) instead of stalling near
+# 1.2e-2; Mesh 1 at FB < 1e-3 with the factor 0.5 converges (1865).  A window
+# of 10 costs more (seven meshes 2320: Mesh 3 778).
+STALL_WINDOW = 15
+STALL_INNER_FACTOR = 0.1
 DEFAULT_STAGNATION = 30      # iterations without a 10% gain on the best residual
 STAGNATION_GAIN = 0.9
 DEFAULT_TOL = 1e-6
@@ -207,6 +216,8 @@ def solve_dual(W, w, lam, law, tao, context):
         residual = law.residual(kind, lam, gamma)
         if progress.done(it, residual):
             break
+        if it - progress.best_it >= STALL_WINDOW:
+            inner_factor = min(inner_factor, STALL_INNER_FACTOR)
         if it == 0 and cold:
             shift = np.zeros_like(law.shift(gamma))   # s_0 = 0: a true pair (s_0, G(s_0)) next
         else:

@@ -11,6 +11,7 @@ from conftest import CASES, OptionsGuard
 from petgran import case as cases
 from petgran.creeping import solve_creeping
 from petgran.errors import ConvergenceError
+from petgran.fixed_point import STALL_WINDOW
 
 SILO = CASES / "silo_creeping.toml"
 FB_TOL = 1e-3
@@ -108,6 +109,18 @@ def test_outer_test_inside_the_inner_solve_ends_the_solve_earlier(petsc_options)
         products[True] += checked.statistics["delassus_products"]
         products[False] += unchecked.statistics["delassus_products"]
     assert products[True] < products[False]
+
+
+def test_a_stall_near_the_tolerance_is_left_with_tighter_inner_solves(petsc_options):
+    """Inner factor 0.5 at FB < 1e-3 stalls near 1.5e-3 on Mesh 1 when kept
+    (measured: stopped by the stagnation test after 110 iterations); after
+    STALL_WINDOW iterations without a 10% gain the factor drops to 0.1."""
+    petsc_options.set("petgran_residual", "fischer_burmeister")
+    petsc_options.set("petgran_tol", FB_TOL)
+    petsc_options.set("petgran_inner_factor", 0.5)
+    solution = solve_creeping(silo())
+    assert solution.statistics["fischer_burmeister_residual"] < FB_TOL
+    assert solution.statistics["fixed_point_iterations"] > STALL_WINDOW
 
 
 # -- hard cases ----------------------------------------------------------------
