@@ -35,8 +35,8 @@ PREFIX = "petgran_"
 # factor 0.1: 2827, 0.2: 2633, 0.3: 2088, 0.5: 1447, and 0.7 stalls on three of them.
 # At FB < 1e-3 on Mesh 1, 0.3 takes 54 cheaper fixed-point iterations where 0.1 takes
 # 24, for about the same products (1657 vs 1897), and 0.5 stalls: 0.3 is the default.
-# It is not robust near the tolerance: on Mesh 4 it converges through the outer
-# check, and stalls near FB 1.2e-2 without it (0.1 converges, README).
+# Near the tolerance its path is erratic: on Mesh 4 it stalled near FB 1.2e-2
+# without the outer check until the stall rule below (README).
 DEFAULT_INNER_FACTOR = 0.3
 # μ = 0 everywhere (Bingham): the shift vanishes, there is no fixed point to
 # converge and the factor only spaces the restarts of one SOCQP solve, where
@@ -234,8 +234,8 @@ def solve_dual(W, w, lam, law, tao, context):
     if not stats.converged:
         last = options.reason_name(Reason, inner_reason) if inner_reason is not None else "none"
         raise progress.fail(f" (last inner solve: {last})",
-                            "tighter inner solves (-petgran_inner_factor 0.1) get past a stall near the "
-                            "tolerance; nearly rigid flows (large mu) converge with -petgran_solver interior_point"
+                            "a slow loop near the tolerance may still get there with -petgran_stagnation 0; "
+                            "nearly rigid flows (large mu) converge with -petgran_solver interior_point"
                             if progress.stagnated else "raise -petgran_max_it or -petgran_inner_tao_max_it, "
                             "or try another -petgran_inner_method")
     Wlam.destroy()
