@@ -32,9 +32,10 @@ from .inner import Reason
 
 PREFIX = "petgran_"
 # Silo, FB < 1e-2, seven meshes of 2500-41509 vertices, Delassus products in all:
-# factor 0.1: 2827, 0.2: 2633, 0.3: 2088, 0.5: 1447, and 0.7 stalls on three of them.
+# factor 0.1: 2827, 0.2: 2633, 0.3: 2088, 0.5: 1447, and 0.7 stalled on three of them.
 # At FB < 1e-3 on Mesh 1, 0.3 takes 54 cheaper fixed-point iterations where 0.1 takes
-# 24, for about the same products (1657 vs 1897), and 0.5 stalls: 0.3 is the default.
+# 24, for about the same products (1657 vs 1897), and 0.5 stalled: 0.3 is the default.
+# (These runs predate the stall rule below.)
 # Near the tolerance its path is erratic: on Mesh 4 it stalled near FB 1.2e-2
 # without the outer check until the stall rule below (README).
 DEFAULT_INNER_FACTOR = 0.3
@@ -45,8 +46,8 @@ DEFAULT_INNER_FACTOR = 0.3
 # at AC < 1e-12 (Bi = 0.5) 44 s against more than 300 s.
 BINGHAM_INNER_FACTOR = 0.1
 # A stall (STALL_WINDOW iterations without a 10% gain on the best residual)
-# means inexact inner solves keep the loop above its tolerance: the factor
-# drops to 0.1 for the rest of the solve.  Silo, FB < 1e-2: the seven meshes
+# is taken as inexact inner solves keeping the loop above its tolerance: the
+# factor drops to 0.1 for the rest of the solve.  Silo, FB < 1e-2: the seven meshes
 # above 2036 products in all (Mesh 3 546 -> 494, the others untouched); Mesh 4
 # without the outer check converges (2386 products) instead of stalling near
 # 1.2e-2; Mesh 1 at FB < 1e-3 with the factor 0.5 converges (1865).  A window
