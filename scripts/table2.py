@@ -111,12 +111,13 @@ def main():
             row = {"mesh": index + 1, "vertices": disc.mesh.p.shape[1],
                    "velocity_dofs": disc.basis.N, "constraint_points": disc.n_points,
                    "solver": name, "tol": tol, "linear_solve_seconds": linear, "reference": reference}
+            label = f"mesh {index + 1} ({row['vertices']} vertices) {name:28s} FB < {tol:g}"
             try:
                 sol, seconds = solve(case, dict(common, petgran_tol=str(tol), **settings))
             except ConvergenceError as err:
                 row.update(status=f"not converged: {err}")
                 rows.append(row)
-                print(f"mesh {index + 1} ({row['vertices']} vertices) {name:28s} FB < {tol:g} {err}", flush=True)
+                print(f"{label} {err}", flush=True)
                 continue
             st = sol.statistics
             row.update(status="ok", seconds=seconds, fixed_point_iterations=st["fixed_point_iterations"],
@@ -125,7 +126,7 @@ def main():
                        velocity_error=velocity_error(sol.velocity, ref),
                        ratio_to_linear_solve=seconds / linear, history=st["history"])
             rows.append(row)
-            print(f"mesh {index + 1} ({row['vertices']} vertices) {name:28s} FB < {tol:g} {seconds:8.2f} s "
+            print(f"{label} {seconds:8.2f} s "
                   f"its {row['fixed_point_iterations']:4d} products {row['delassus_products']:6d} "
                   f"FB {row['fb_residual']:.1e} velocity error {_format(row['velocity_error'])}", flush=True)
         if args.ranks > 1 and "apgd (default)" in chosen:
