@@ -59,19 +59,36 @@ def reason_name(enum, value):
     return str(value)
 
 
+class Snapshot:
+    """The whole options database as it is now; :meth:`restore` puts it back.
+    The whole of it: petgran writes its code defaults there
+    (:func:`set_default`), and a default left behind by one solve would be a
+    user's option to the next one in the same process."""
+
+    def __init__(self):
+        self._database = PETSc.Options()
+        self._saved = self._database.getAll()
+
+    def restore(self):
+        current = self._database.getAll()
+        for name in current:
+            if name not in self._saved:
+                self._database.delValue(name)
+        for name, value in self._saved.items():
+            if current.get(name) != value:
+                self._database.setValue(name, value)
+
+
 @contextmanager
 def temporary(settings):
     """Set ``{name: value}`` options (no leading dash) for a block, then put
-    back what was there (benchmarks run several configurations in one process)."""
+    the database back as it was (benchmarks run several configurations in
+    one process)."""
+    snapshot = Snapshot()
     database = PETSc.Options()
-    saved = {name: database.getString(name) if database.hasName(name) else None for name in settings}
     for name, value in settings.items():
         database.setValue(name, value)
     try:
         yield
     finally:
-        for name, value in saved.items():
-            if value is None:
-                database.delValue(name)
-            else:
-                database.setValue(name, value)
+        snapshot.restore()

@@ -13,37 +13,19 @@ import pathlib
 import pytest
 
 import petgran  # noqa: F401  (before PETSc loads BLAS: one BLAS thread, see petgran/__init__.py)
+from petgran import options  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 CASES = ROOT / "cases"
 POISEUILLE = CASES / "poiseuille.toml"
 
 
-class OptionsGuard:
-    """Set PETSc options for a test and put the database back afterwards."""
-
-    def __init__(self):
-        from petsc4py import PETSc
-        self._options = PETSc.Options()
-        self._saved = self._options.getAll()
+class OptionsGuard(options.Snapshot):
+    """Set PETSc options for a test; ``restore()`` puts the database back."""
 
     def set(self, name, value=None):
         """``-name value`` (``name`` without the dash; ``None`` for a flag)."""
-        name = name.lstrip("-")
-        if value is None:
-            self._options.setValue(name, None)
-        else:
-            self._options.setValue(name, str(value))
-
-    def restore(self):
-        """Back to the database as it was when the guard was made."""
-        current = self._options.getAll()
-        for name in current:
-            if name not in self._saved:
-                self._options.delValue(name)
-        for name, value in self._saved.items():
-            if name not in current or current[name] != value:
-                self._options.setValue(name, value)
+        self._database.setValue(name.lstrip("-"), None if value is None else str(value))
 
 
 @pytest.fixture(autouse=True)

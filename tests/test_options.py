@@ -15,3 +15,12 @@ def test_temporary_restores_previous_values_and_removes_new_ones(petsc_options):
             raise RuntimeError("the block failed")
     assert database.getString("petgran_test_kept") == "1"
     assert not database.hasName("petgran_test_new")
+
+
+def test_temporary_also_removes_the_defaults_written_inside_the_block():
+    database = PETSc.Options()
+    with options.temporary({"petgran_test_set": "1"}):
+        options.set_default("petgran_test_default", "2")
+        assert database.getString("petgran_test_default") == "2"
+    assert not database.hasName("petgran_test_set")
+    assert not database.hasName("petgran_test_default")
