@@ -270,21 +270,32 @@ def plot(args, rows, info):
     fig.suptitle(f"Fig. 15 (creeping silo): {info['cpu']}, {info['cores']} cores")
     fig.tight_layout()
     fig.savefig(os.path.join(args.out, "fig15.png"), dpi=110)
-    fig, ax = plt.subplots(figsize=(11, 5))
-    for m in sorted({r["mesh"] for r in measured}):
-        for name in sorted({r["solver"] for r in measured if r["mesh"] == m}):
+    # one panel per mesh, one colour per solver in every panel, one legend
+    solvers = sorted({r["solver"] for r in measured})
+    colours = dict(zip(solvers, plt.cm.tab20(np.linspace(0.0, 1.0, max(len(solvers), 2)))))
+    meshes = sorted({r["mesh"] for r in measured})
+    fig, axes = plt.subplots(1, max(len(meshes), 1), figsize=(5 * max(len(meshes), 1), 4.8), squeeze=False)
+    for ax, m in zip(axes[0], meshes):
+        for name in solvers:
             pts = sorted((r["seconds"], max(r["velocity_error"], 1e-16), r["tol"])
                          for r in measured if r["mesh"] == m and r["solver"] == name)
-            line, = ax.loglog([p[0] for p in pts], [p[1] for p in pts], marker="o",
-                              linestyle="-" if m == 1 else "--", label=f"Mesh {m}: {name}")
-            for p in pts:
-                ax.annotate(f"{p[2]:g}", (p[0], p[1]), fontsize=7, color=line.get_color())
-    ax.set(xlabel="wall time (s)", ylabel="relative velocity error (max norm)",
-           title=f"Work-precision (labels: FB tolerance): {info['cpu']}")
-    ax.grid(True, which="both", alpha=0.3)
-    if measured:
-        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
-    fig.tight_layout()
+            if not pts:
+                continue
+            ax.loglog([p[0] for p in pts], [p[1] for p in pts], marker="o", color=colours[name],
+                      label=name)
+            if len(pts) > 1:                  # a tolerance sweep: label its points
+                for p in pts:
+                    ax.annotate(f"{p[2]:g}", (p[0], p[1]), fontsize=7, color=colours[name],
+                                xytext=(3, 3), textcoords="offset points")
+        ax.set(title=f"Mesh {m}", xlabel="wall time (s)")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0][0].set_ylabel("relative velocity error (max norm)")
+    handles = {label: handle for ax in axes[0] for handle, label in zip(*ax.get_legend_handles_labels())}
+    if handles:
+        fig.legend(handles.values(), handles.keys(), loc="lower center", ncol=4, fontsize=8)
+    fig.suptitle(f"Work-precision, creeping silo (sweep labels: FB tolerance; others at {args.tol:g}): "
+                 f"{info['cpu']}, {info['cores']} cores")
+    fig.tight_layout(rect=(0, 0.04 + 0.035 * ((len(handles) + 3) // 4), 1, 1))
     fig.savefig(os.path.join(args.out, "work_precision.png"), dpi=110)
 
 
