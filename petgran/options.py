@@ -75,7 +75,7 @@ class Snapshot:
             if name not in self._saved:
                 self._database.delValue(name)
         for name, value in self._saved.items():
-            if current.get(name) != value:
+            if name not in current or current[name] != value:     # a flag's value is None
                 self._database.setValue(name, value)
 
 

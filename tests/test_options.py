@@ -24,3 +24,11 @@ def test_temporary_also_removes_the_defaults_written_inside_the_block():
         assert database.getString("petgran_test_default") == "2"
     assert not database.hasName("petgran_test_set")
     assert not database.hasName("petgran_test_default")
+
+
+def test_temporary_puts_back_a_flag_removed_inside_the_block(petsc_options):
+    petsc_options.set("petgran_test_flag")
+    database = PETSc.Options()
+    with options.temporary({}):
+        database.delValue("petgran_test_flag")
+    assert database.hasName("petgran_test_flag")
