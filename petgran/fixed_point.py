@@ -39,9 +39,10 @@ PREFIX = "petgran_"
 # Near the tolerance its path is erratic: on Mesh 4 it stalled near FB 1.2e-2
 # without the outer check until the stall rule below, and meshes of Mesh 4's
 # size (40000/41000/41509/42000 vertices) take 953/1896/236/1770 products at
-# 0.3 against 237/247/226/211 at 0.5.  0.5 costs more at tighter tolerances:
-# five meshes of 2500-3300 vertices, FB < 2e-3, 28070 products against 13855
-# (README, "How robust the default is").
+# 0.3 against 203/199/210/204 at 0.4 and 237/247/226/211 at 0.5.  Both cost
+# more at tighter tolerances: five meshes of 2500-3300 vertices, FB < 2e-3,
+# 27641 (0.4) and 28070 (0.5) products against 13855; Mesh 1 at FB < 1e-3,
+# 3383 (0.4) against 1657 (README, "How robust the default is").
 DEFAULT_INNER_FACTOR = 0.3
 # μ = 0 everywhere (Bingham): the shift vanishes, there is no fixed point to
 # converge and the factor only spaces the restarts of one SOCQP solve, where
