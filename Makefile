@@ -7,7 +7,7 @@ DEBIAN_PACKAGES := python3-petsc4py python3-mpi4py python3-h5py python3-venv pyt
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 OUT ?= out
 
-.PHONY: setup test test-serial test-mpi case-poiseuille convergence bench-table2 bench-fig15 clean
+.PHONY: setup test test-serial test-mpi case-poiseuille convergence bench-table2 bench-fig15 bench-robustness clean
 
 setup: $(VENV)/.installed
 
@@ -52,6 +52,10 @@ bench-table2 bench-fig15: setup
 	$(if $(QUICK),,$(PY) scripts/table2.py --out bench --meshes 4 --solvers $(APGD_VARIANTS) --ref-solver none --sweep --append)
 	$(if $(QUICK),,$(PY) scripts/table2.py --out bench --meshes 3 --solvers $(APGD_VARIANTS) "interior point (Clarabel)" \
 	  --ref-solver interior_point --ref-tol 2e-3 --ref-cache $(OUT)/references --sweep --append)
+
+# Delassus products over families of nearby silo meshes, tolerances and inner factors (about 30 min)
+bench-robustness: setup
+	$(PY) scripts/robustness.py --out bench
 
 clean:
 	rm -rf $(OUT) .pytest_cache

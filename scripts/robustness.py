@@ -1,0 +1,109 @@
+"""How robust the Cadoux loop's inner tolerance is: Delassus products of the
+creeping silo over families of nearby meshes, tolerances and inner factors.
+
+    python scripts/robustness.py --out bench [--families mesh4 small mesh3] [--factors 0.3 0.4 0.5]
+
+Table 2 has one mesh per size, and near the tolerance the loop's path
+depends on the mesh, so a setting is judged here on families of meshes of
+about the same size.  Every run: FB residual, stagnation test off,
+-petgran_max_it 400, one after the other in this process.  Writes
+OUT/robustness.md and OUT/robustness.json.
+"""
+import argparse
+import json
+import os
+import sys
+import time
+
+import petgran  # noqa: F401  (first: one BLAS thread, see petgran/__init__.py)
+import petsc4py
+
+petsc4py.init(sys.argv[:1])
+
+from petgran import case as cases, creeping, options  # noqa: E402
+from petgran.errors import ConvergenceError  # noqa: E402
+from petgran.output import machine  # noqa: E402
+
+# family: (vertices requested, FB tolerances)
+FAMILIES = {
+    "mesh4": ((40000, 41000, 41509, 42000, 43000), (1e-2,)),
+    "mesh3": ((9800, 10403, 11000), (1e-2, 5e-3)),
+    "small": ((2500, 2703, 2900, 3100, 3300), (1e-2, 5e-3, 2e-3)),
+}
+MAX_IT = 400
+
+
+def run(vertices, tol, factor):
+    case = cases.load("cases/silo_creeping.toml", [f"mesh.vertices={vertices}"])
+    settings = {"petgran_residual": "fischer_burmeister", "petgran_tol": str(tol),
+                "petgran_inner_factor": str(factor), "petgran_stagnation": "0",
+                "petgran_max_it": str(MAX_IT)}
+    row = {"vertices": vertices, "tol": tol, "factor": factor}
+    with options.temporary(settings):
+        start = time.perf_counter()
+        try:
+            statistics = creeping.solve_creeping(case).statistics
+        except ConvergenceError as err:
+            row.update(status=f"not converged: {err}", seconds=time.perf_counter() - start)
+            return row
+    row.update(status="ok", seconds=time.perf_counter() - start,
+               products=statistics["delassus_products"],
+               iterations=statistics["fixed_point_iterations"])
+    return row
+
+
+def write(out, families, factors, rows):
+    info = machine()
+    with open(os.path.join(out, "robustness.json"), "w") as handle:
+        json.dump({"machine": info, "max_it": MAX_IT, "rows": rows}, handle, indent=1)
+    lines = ["# Robustness of the inner factor: Delassus products over mesh families", "",
+             f"Machine: {info['cpu']}, {info['cores']} cores; `scripts/robustness.py`.  Creeping silo "
+             f"(cases/silo_creeping.toml), FB residual, stagnation test off, at most {MAX_IT} "
+             "fixed-point iterations (—: not converged).  Cells: products (seconds).", ""]
+    for family in families:
+        vertices, tols = FAMILIES[family]
+        lines += [f"## {family}", "", "| vertices | FB tol | " + " | ".join(f"factor {f:g}" for f in factors) + " |",
+                  "|---" * (2 + len(factors)) + "|"]
+        for t in tols:
+            totals = dict.fromkeys(factors, 0)
+            for v in vertices:
+                cells = []
+                for factor in factors:
+                    r = next(r for r in rows if (r["vertices"], r["tol"], r["factor"]) == (v, t, factor))
+                    if r["status"] == "ok":
+                        cells.append(f"{r['products']} ({r['seconds']:.0f})")
+                        totals[factor] += r["products"]
+                    else:
+                        cells.append("—")
+                lines.append(f"| {v} | {t:g} | " + " | ".join(cells) + " |")
+            lines.append(f"| sum | {t:g} | " + " | ".join(str(totals[f]) for f in factors) + " |")
+        lines.append("")
+    with open(os.path.join(out, "robustness.md"), "w") as handle:
+        handle.write("\n".join(lines))
+    print("\n".join(lines))
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default="bench")
+    parser.add_argument("--families", nargs="*", choices=tuple(FAMILIES), default=list(FAMILIES))
+    parser.add_argument("--factors", type=float, nargs="*", default=[0.3, 0.4, 0.5],
+                        help="-petgran_inner_factor values (0.3 is the default)")
+    args = parser.parse_args()
+    os.makedirs(args.out, exist_ok=True)
+    rows = []
+    for family in args.families:
+        vertices, tols = FAMILIES[family]
+        for factor in args.factors:
+            for tol in tols:
+                for v in vertices:
+                    row = run(v, tol, factor)
+                    rows.append(row)
+                    result = (f"{row['products']:6d} products {row['seconds']:7.1f} s" if row["status"] == "ok"
+                              else row["status"][:100])
+                    print(f"{family} V={v} FB < {tol:g} factor {factor:g}: {result}", flush=True)
+    write(args.out, args.families, args.factors, rows)
+
+
+if __name__ == "__main__":
+    main()
