@@ -12,17 +12,12 @@ OUT/robustness.md and OUT/robustness.json.
 import argparse
 import json
 import os
-import sys
-import time
 
-import petgran  # noqa: F401  (first: one BLAS thread, see petgran/__init__.py)
-import petsc4py
+from table2 import solve  # Table 2's timed solve; importing table2 also sets up petgran and PETSc
 
-petsc4py.init(sys.argv[:1])
-
-from petgran import case as cases, creeping, options  # noqa: E402
-from petgran.errors import ConvergenceError  # noqa: E402
-from petgran.output import machine  # noqa: E402
+from petgran import case as cases
+from petgran.errors import ConvergenceError
+from petgran.output import machine
 
 # family: (vertices requested, FB tolerances)
 FAMILIES = {
@@ -39,15 +34,13 @@ def run(vertices, tol, factor):
                 "petgran_inner_factor": str(factor), "petgran_stagnation": "0",
                 "petgran_max_it": str(MAX_IT)}
     row = {"vertices": vertices, "tol": tol, "factor": factor}
-    with options.temporary(settings):
-        start = time.perf_counter()
-        try:
-            statistics = creeping.solve_creeping(case).statistics
-        except ConvergenceError as err:
-            row.update(status=f"not converged: {err}", seconds=time.perf_counter() - start)
-            return row
-    row.update(status="ok", seconds=time.perf_counter() - start,
-               products=statistics["delassus_products"],
+    try:
+        solution, seconds = solve(case, settings)
+    except ConvergenceError as err:
+        row.update(status=f"not converged: {err}")
+        return row
+    statistics = solution.statistics
+    row.update(status="ok", seconds=seconds, products=statistics["delassus_products"],
                iterations=statistics["fixed_point_iterations"])
     return row
 

@@ -13,7 +13,7 @@ import pathlib
 import pytest
 
 import petgran  # noqa: F401  (before PETSc loads BLAS: one BLAS thread, see petgran/__init__.py)
-from petgran import options  # noqa: E402
+from petgran import options
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 CASES = ROOT / "cases"
