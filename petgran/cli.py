@@ -21,7 +21,7 @@ exit status: 0 success, 2 bad input, 3 solver did not converge, 4 PETSc error"""
 
 
 def _parse(argv):
-    if not argv or argv[0] in ("-h", "--help"):
+    if not argv or argv[0] in ("-h", "--help") or argv[:2] == ["run", "--help"]:
         return None
     if argv[0] != "run":
         raise InputError(f"unknown command {argv[0]!r} (the command is 'run')")

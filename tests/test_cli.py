@@ -119,9 +119,10 @@ def test_unknown_command_is_status_2(tmp_path):
     assert "simulate" in line
 
 
-def test_usage_without_arguments(tmp_path):
-    result = petgran(cwd=tmp_path)
-    assert result.returncode == 0
+@pytest.mark.parametrize("args", [(), ("--help",), ("run", "--help")])
+def test_usage(tmp_path, args):
+    result = petgran(*args, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
     assert "usage: petgran run CASE.toml" in result.stdout
     assert "exit status" in result.stdout
 
