@@ -2,7 +2,8 @@
 
 Input errors end with one line on stderr and exit status 2; a solver that
 does not converge says why and exits with status 3; nothing is written
-unless the run succeeded.
+unless the run succeeded.  An option the user set that nothing read (a
+misspelt name) is named at the end, with the closest petgran option.
 """
 import os
 import shlex
@@ -70,10 +71,19 @@ def main(argv=None):
         return _fail("error", err, 2)
 
     import petsc4py
-    petsc4py.init([sys.argv[0]] + shlex.split(case["solver"]["options"]) + petsc_args)
+    user_options = shlex.split(case["solver"]["options"]) + petsc_args
+    petsc4py.init([sys.argv[0]] + user_options)
     from petsc4py import PETSc
-    from .run import run_case
     out = out or os.path.join("out", os.path.splitext(os.path.basename(case_path))[0])
+    status = _run(case, out, PETSc)
+    note = _never_used(user_options)
+    if note and PETSc.COMM_WORLD.getRank() == 0:
+        print(f"petgran: warning: {note}", file=sys.stderr)
+    return status
+
+
+def _run(case, out, PETSc):
+    from .run import run_case
     try:
         start = time.perf_counter()
         summary = run_case(case, out)
@@ -93,6 +103,25 @@ def main(argv=None):
         return _fail("not converged", err, 3)
     except PETSc.Error as err:
         return _fail("PETSc error", _petsc_message(err), 4)
+
+
+def _never_used(words):
+    """The warning about options nothing read, or '' if all were read."""
+    from . import options
+    names = [w.lstrip("-") for w in words if w.startswith("-") and not _is_number(w)]
+    left = options.never_used(names)
+    if not left:
+        return ""
+    shown = ", ".join(f"-{name}" + (f" (did you mean -{close}?)" if close else "") for name, close in left)
+    return f"not read by this run (misspelt, or not used by the chosen solver): {shown}"
+
+
+def _is_number(word):
+    try:
+        float(word)
+        return True
+    except ValueError:
+        return False
 
 
 def _petsc_message(err):

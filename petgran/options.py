@@ -2,18 +2,25 @@
 
 PETSc lists the options of its objects under -help; petsc4py offers no way
 to add ours to that listing, so each option read here prints its own line
-in PETSc's format when -help is given.
+in PETSc's format when -help is given.  :func:`never_used` finds the
+options a user set that nothing read (a misspelt name), with the names
+read here as suggestions.
 """
+import ctypes
+import difflib
 from contextlib import contextmanager
 
 from petsc4py import PETSc
 
 from .errors import InputError
 
+PREFIX = "petgran_"
 _listed = set()
+_read = set()       # every petgran option name read so far (for suggestions)
 
 
 def _announce(full, default, text, choices=None):
+    _read.add(full)
     if full in _listed or not PETSc.Options().hasName("help"):
         return
     _listed.add(full)
@@ -49,6 +56,33 @@ def set_default(full_name, value):
     options = PETSc.Options()
     if not options.hasName(full_name):
         options.setValue(full_name, value)
+
+
+def never_used(names):
+    """Of the option names given (no leading dash), those that nothing has
+    read so far, each with the closest petgran option read, if any:
+    [(name, suggestion or None)].  PETSc keeps a used flag per option;
+    petsc4py does not expose it, so PetscOptionsUsed is called through the
+    PETSc extension module, which links libpetsc.  PETSc reads -options_left
+    and -options_view only at PetscFinalize: they are not checked."""
+    used_flag = ctypes.CDLL(PETSc.__file__).PetscOptionsUsed
+    present, left = PETSc.Options().getAll(), []     # (hasName would mark them used)
+    for name in dict.fromkeys(names):
+        used = ctypes.c_int(0)                       # PetscBool
+        if (name in present and not name.startswith("options_")
+                and used_flag(None, name.encode(), ctypes.byref(used)) == 0 and not used.value):
+            left.append((name, _closest(name)))
+    return left
+
+
+def _closest(name):
+    """The petgran option read so far whose name is closest to name, or
+    None (names compared after their common prefix)."""
+    def tail(full):
+        return full[len(PREFIX):] if full.startswith(PREFIX) else full
+    by_tail = {tail(full): full for full in sorted(_read)}
+    close = difflib.get_close_matches(tail(name), by_tail, n=1, cutoff=0.7)
+    return by_tail[close[0]] if close else None
 
 
 def reason_name(enum, value):

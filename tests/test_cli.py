@@ -258,8 +258,23 @@ def test_command_line_options_override_the_case_options(tmp_path):
     from_case = petgran("run", case, *SMALL, "--out", tmp_path / "a", cwd=tmp_path)
     from_line = petgran("run", case, *SMALL, "--out", tmp_path / "b", "-petgran_inner_method", "spg", cwd=tmp_path)
     assert from_case.returncode == from_line.returncode == 0
+    assert from_case.stderr == from_line.stderr == ""          # every option was read
     methods = [json.loads((tmp_path / d / "summary.json").read_text())["solver"]["inner_method"] for d in "ab"]
     assert methods == ["pg", "spg"]
+
+
+def test_options_nothing_read_are_named_with_the_closest_name(tmp_path):
+    case = write_case(tmp_path / "c.toml", POISEUILLE_TEXT.replace(
+        "[reference]", '[solver]\noptions = "-petgran_inner_metod pg"\n\n[reference]'))
+    result = petgran("run", case, *SMALL, "--out", tmp_path / "out", "-petgran_tl", "1e-3", "-petgran_monitor",
+                     "-petgran_A_ksp_typ", "cg", "-options_left", "0", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    (line,) = result.stderr.splitlines()
+    assert line.startswith("petgran: warning: not read by this run")
+    assert "-petgran_tl (did you mean -petgran_tol?)" in line
+    assert "-petgran_inner_metod (did you mean -petgran_inner_method?)" in line
+    assert line.endswith("-petgran_A_ksp_typ")          # PETSc's own names: no petgran suggestion
+    assert "monitor" not in line and "options_left" not in line
 
 
 def test_help_lists_petgran_and_petsc_options(tmp_path):
