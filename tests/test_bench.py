@@ -52,3 +52,29 @@ def test_table2_reference_cache_is_written_then_read(tmp_path):
     np.savez(stored, velocity=np.zeros(3), seconds=1.0, fb_residual=0.0)     # another mesh's file
     third = table2(tmp_path / "c", *args)
     assert third.returncode != 0 and "delete it to recompute" in third.stderr
+
+
+def robustness(out, *args):
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("PETSC_OPTIONS", "OMPI_COMM_WORLD", "PMI_"))}
+    return subprocess.run([sys.executable, "scripts/robustness.py", "--out", str(out), "--families", "mesh1",
+                           "--factors", "0.3", *args], cwd=ROOT, env=env, capture_output=True, text=True,
+                          timeout=300)
+
+
+def test_robustness_applies_its_options_and_records_them(tmp_path):
+    """The family benchmark on the three Mesh 1-size meshes (seconds), with
+    and without -petgran_inner_method pg: the option reaches every run."""
+    default, pg = tmp_path / "default", tmp_path / "pg"
+    assert robustness(default).returncode == 0
+    done = robustness(pg, "--options", "-petgran_inner_method pg")
+    assert done.returncode == 0, done.stderr
+    runs = [json.loads((d / "robustness.json").read_text()) for d in (default, pg)]
+    assert runs[0]["options"] == {} and runs[1]["options"] == {"petgran_inner_method": "pg"}
+    assert "options `-petgran_inner_method pg`" in (pg / "robustness.md").read_text()
+    for run in runs:
+        assert [r["status"] for r in run["rows"]] == ["ok"] * 3
+    # plain projected gradients need more products than APGD on every mesh (173/169/161 against 215/195/246)
+    for apgd, plain in zip(*(run["rows"] for run in runs)):
+        assert plain["products"] > apgd["products"]
+    bad = robustness(tmp_path / "bad", "--options", "3 -petgran_tol")
+    assert bad.returncode != 0 and "without an option name" in bad.stderr
