@@ -108,20 +108,12 @@ def _run(case, out, PETSc):
 def _never_used(words):
     """The warning about options nothing read, or '' if all were read."""
     from . import options
-    names = [w.lstrip("-") for w in words if w.startswith("-") and not _is_number(w)]
+    names = [w.lstrip("-") for w in words if w.startswith("-") and w[1:2].isalpha()]   # not -1e-3
     left = options.never_used(names)
     if not left:
         return ""
     shown = ", ".join(f"-{name}" + (f" (did you mean -{close}?)" if close else "") for name, close in left)
     return f"not read by this run (misspelt, or not used by the chosen solver): {shown}"
-
-
-def _is_number(word):
-    try:
-        float(word)
-        return True
-    except ValueError:
-        return False
 
 
 def _petsc_message(err):

@@ -36,7 +36,7 @@ def parse_options(text):
     """'-name value -flag ...' → {name: value or None} (PETSc's syntax)."""
     settings, name = {}, None
     for word in shlex.split(text):
-        if word.startswith("-") and not _is_number(word):
+        if word.startswith("-") and word[1:2].isalpha():      # a name, not a value such as -1e-3
             name = word.lstrip("-")
             settings[name] = None
         elif name is not None and settings[name] is None:
@@ -44,14 +44,6 @@ def parse_options(text):
         else:
             raise SystemExit(f"robustness.py: --options: value {word!r} without an option name")
     return settings
-
-
-def _is_number(word):
-    try:
-        float(word)
-        return True
-    except ValueError:
-        return False
 
 
 def run(vertices, tol, factor, extra):
