@@ -6,9 +6,14 @@ plain iteration (s ← G(s)) oscillates on the silo and relaxation
 Anderson's type-II mixing (Walker & Ni 2011) combines the last m iterates:
 with f_k = G(s_k) − s_k and the differences ΔS, ΔF of the last m pairs,
 
-    θ = argmin ‖f_k − ΔF θ‖,   s_{k+1} = s_k + ω f_k − (ΔS + ω ΔF) θ,
+    θ = argmin ‖f_k − ΔF θ‖² + δ ‖θ‖²,   s_{k+1} = s_k + ω f_k − (ΔS + ω ΔF) θ,
 
-which is the relaxed update when m = 0.  Shifts are kept non-negative (they
+which is the relaxed update when m = 0 (or δ → ∞).  δ = ρ · tr(ΔFᵀΔF)/m,
+ρ ≥ 0 relative to the mean eigenvalue (Tikhonov, as in the regularised
+nonlinear acceleration of Scieur, d'Aspremont & Bach 2016;
+``-petgran_anderson_regularisation``, default 0): near the tolerance the
+inexact inner solves leave ΔF ill-conditioned and θ large (silo,
+V = 40000: |θ_i| up to 18).  Shifts are kept non-negative (they
 are norms); the history is cleared when the residual ‖f‖ grows by more than
 RESTART_GROWTH, which falls back on the relaxed update (a safeguard).
 Vectors hold the owned points; inner products are summed over ranks.
@@ -20,8 +25,9 @@ RCOND = 1e-10
 
 
 class Anderson:
-    def __init__(self, depth, relaxation, comm):
+    def __init__(self, depth, relaxation, comm, regularisation=0.0):
         self.depth, self.omega, self.comm = depth, relaxation, comm
+        self.regularisation = regularisation
         self.s_hist, self.f_hist = [], []
         self.best = np.inf
 
@@ -49,7 +55,8 @@ class Anderson:
             dS = [b - a for a, b in zip(self.s_hist[:-1], self.s_hist[1:])]
             dF = [b - a for a, b in zip(self.f_hist[:-1], self.f_hist[1:])]
             gram = self._gram(dF, f)
-            theta = np.linalg.lstsq(gram[:-1], gram[-1], rcond=RCOND)[0]
+            normal = gram[:-1] + self.regularisation * np.trace(gram[:-1]) / len(dF) * np.eye(len(dF))
+            theta = np.linalg.lstsq(normal, gram[-1], rcond=RCOND)[0]
             for t, ds, df in zip(theta, dS, dF):
                 step -= t * (ds + self.omega * df)
         return np.maximum(step, 0.0).reshape(s.shape)

@@ -13,7 +13,8 @@ the inner solve also ends as soon as the outer test passes, see :mod:`inner`).
 Options (prefix ``petgran_``): ``-petgran_tol``, ``-petgran_max_it``,
 ``-petgran_residual``, ``-petgran_monitor``, ``-petgran_stagnation`` (shared
 with Alg. 3 through :class:`Progress`), ``-petgran_relaxation`` (ω),
-``-petgran_anderson_depth``, ``-petgran_inner_factor``,
+``-petgran_anderson_depth``, ``-petgran_anderson_regularisation``,
+``-petgran_inner_factor``,
 ``-petgran_warm_start``.  A loop that ends
 above its tolerance raises :class:`ConvergenceError` saying how far it got
 and why it stopped.
@@ -86,13 +87,18 @@ def relaxation():
 
 
 def shift_mixing(comm):
-    """The shift update: relaxation ω (-petgran_relaxation) and Anderson
-    depth m (-petgran_anderson_depth, 0 for the relaxed update alone)."""
+    """The shift update: relaxation ω (-petgran_relaxation), Anderson
+    depth m (-petgran_anderson_depth, 0 for the relaxed update alone) and
+    its regularisation ρ (-petgran_anderson_regularisation)."""
     depth = options.get_int(PREFIX, "anderson_depth", DEFAULT_ANDERSON_DEPTH,
                             "Anderson acceleration of the shift: iterates mixed (0: relaxation only)")
     if depth < 0:
         raise InputError(f"-petgran_anderson_depth must be >= 0, got {depth}")
-    return Anderson(depth, relaxation(), comm)
+    rho = options.get_real(PREFIX, "anderson_regularisation", 0.0, "Tikhonov regularisation of Anderson's "
+                           "least squares, relative to the mean eigenvalue of its normal matrix")
+    if not rho >= 0:
+        raise InputError(f"-petgran_anderson_regularisation must be >= 0, got {rho:g}")
+    return Anderson(depth, relaxation(), comm, rho)
 
 
 class SecantWarmStart:
