@@ -75,14 +75,16 @@ def main(argv=None):
     petsc4py.init([sys.argv[0]] + user_options)
     from petsc4py import PETSc
     out = out or os.path.join("out", os.path.splitext(os.path.basename(case_path))[0])
-    status = _run(case, out, PETSc)
+    status = _run(case, out)
     note = _never_used(user_options)
     if note and PETSc.COMM_WORLD.getRank() == 0:
         print(f"petgran: warning: {note}", file=sys.stderr)
     return status
 
 
-def _run(case, out, PETSc):
+def _run(case, out):
+    """Solve and write the case; the exit status."""
+    from petsc4py import PETSc
     from .run import run_case
     try:
         start = time.perf_counter()

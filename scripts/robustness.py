@@ -2,7 +2,7 @@
 creeping silo over families of nearby meshes, tolerances and inner factors.
 
     python scripts/robustness.py --out bench [--families mesh4 small mesh3] [--factors 0.3 0.4 0.5]
-                                 [--options "-petgran_anderson_depth 3 ..."]
+                                 [--options="-petgran_anderson_depth 3 ..."]
 
 Table 2 has one mesh per size, and near the tolerance the loop's path
 depends on the mesh, so a setting is judged here on families of meshes of
@@ -103,7 +103,7 @@ def main():
     parser.add_argument("--factors", type=float, nargs="*", default=[0.3, 0.4, 0.5],
                         help="-petgran_inner_factor values (0.3 is the default)")
     parser.add_argument("--options", default="", help="PETSc options added to every run, e.g. "
-                        "\"-petgran_anderson_depth 3\"")
+                        "--options=\"-petgran_anderson_depth 3\" (with '=': the value starts with a dash)")
     args = parser.parse_args()
     extra = parse_options(args.options)
     os.makedirs(args.out, exist_ok=True)

@@ -66,7 +66,7 @@ def test_robustness_applies_its_options_and_records_them(tmp_path):
     and without -petgran_inner_method pg: the option reaches every run."""
     default, pg = tmp_path / "default", tmp_path / "pg"
     assert robustness(default).returncode == 0
-    done = robustness(pg, "--options", "-petgran_inner_method pg")
+    done = robustness(pg, "--options=-petgran_inner_method pg")
     assert done.returncode == 0, done.stderr
     runs = [json.loads((d / "robustness.json").read_text()) for d in (default, pg)]
     assert runs[0]["options"] == {} and runs[1]["options"] == {"petgran_inner_method": "pg"}
@@ -76,5 +76,5 @@ def test_robustness_applies_its_options_and_records_them(tmp_path):
     # plain projected gradients need more products than APGD on every mesh (173/169/161 against 215/195/246)
     for apgd, plain in zip(*(run["rows"] for run in runs)):
         assert plain["products"] > apgd["products"]
-    bad = robustness(tmp_path / "bad", "--options", "3 -petgran_tol")
+    bad = robustness(tmp_path / "bad", "--options=3 -petgran_tol")
     assert bad.returncode != 0 and "without an option name" in bad.stderr
