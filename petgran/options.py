@@ -117,12 +117,15 @@ class Snapshot:
 def temporary(settings):
     """Set ``{name: value}`` options (no leading dash) for a block, then put
     the database back as it was (benchmarks run several configurations in
-    one process)."""
+    one process).  Yields a list that, after a block that ran through,
+    holds the names of the settings nothing read (see :func:`never_used`)."""
     snapshot = Snapshot()
     database = PETSc.Options()
     for name, value in settings.items():
         database.setValue(name, value)
+    unread = []
     try:
-        yield
+        yield unread
+        unread.extend(name for name, _ in never_used(settings))
     finally:
         snapshot.restore()

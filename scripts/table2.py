@@ -49,10 +49,16 @@ SOLVERS = {
 
 
 def solve(case, settings):
-    with options.temporary(settings):
+    """The timed solve of one configuration; a setting the solve never read
+    (a misspelt name would make the row a copy of another) ends the script."""
+    with options.temporary(settings) as unread:
         start = time.perf_counter()
         solution = creeping.solve_creeping(case)
-        return solution, time.perf_counter() - start
+        seconds = time.perf_counter() - start
+    if unread:
+        raise SystemExit(f"{os.path.basename(sys.argv[0])}: options never read by the solve: "
+                         + ", ".join(f"-{name}" for name in unread))
+    return solution, seconds
 
 
 def linear_solve_time(case):

@@ -1,4 +1,5 @@
-"""petgran.options.temporary: options set for a block, the database put back."""
+"""petgran.options.temporary: options set for a block, the database put
+back, and the settings nothing read named."""
 import pytest
 from petsc4py import PETSc
 
@@ -32,3 +33,10 @@ def test_temporary_puts_back_a_flag_removed_inside_the_block(petsc_options):
     with options.temporary({}):
         database.delValue("petgran_test_flag")
     assert database.hasName("petgran_test_flag")
+
+
+def test_temporary_names_the_settings_nothing_read():
+    with options.temporary({"petgran_test_read": "1", "petgran_test_misspelt": "2"}) as unread:
+        assert options.get_int("petgran_", "test_read", 0, "a test option") == 1
+        assert unread == []                     # filled once the block has run
+    assert unread == ["petgran_test_misspelt"]
