@@ -110,7 +110,7 @@ def _run(case, out):
 def _never_used(words):
     """The warning about options nothing read, or '' if all were read."""
     from . import options
-    names = [w.lstrip("-") for w in words if w.startswith("-") and w[1:2].isalpha()]   # not -1e-3
+    names = [w.lstrip("-") for w in words if options.is_name(w)]
     left = options.never_used(names)
     if not left:
         return ""

@@ -58,6 +58,12 @@ def set_default(full_name, value):
         options.setValue(full_name, value)
 
 
+def is_name(word):
+    """A command-line word that names an option: a dash and a letter (a
+    value such as -1e-3 does not)."""
+    return word.startswith("-") and word[1:2].isalpha()
+
+
 def never_used(names):
     """Of the option names given (no leading dash), those that nothing has
     read so far, each with the closest petgran option read, if any:

@@ -18,7 +18,7 @@ import shlex
 
 from table2 import solve  # Table 2's timed solve; importing table2 also sets up petgran and PETSc
 
-from petgran import case as cases
+from petgran import case as cases, options
 from petgran.errors import ConvergenceError
 from petgran.output import machine
 
@@ -36,7 +36,7 @@ def parse_options(text):
     """'-name value -flag ...' → {name: value or None} (PETSc's syntax)."""
     settings, name = {}, None
     for word in shlex.split(text):
-        if word.startswith("-") and word[1:2].isalpha():      # a name, not a value such as -1e-3
+        if options.is_name(word):
             name = word.lstrip("-")
             settings[name] = None
         elif name is not None and settings[name] is None:

@@ -8,6 +8,7 @@ before the test — petgran itself writes its code defaults there
 (``options.set_default``), so without it one test's defaults would become
 the next test's "user" options.
 """
+import os
 import pathlib
 
 import pytest
@@ -18,6 +19,12 @@ from petgran import options
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 CASES = ROOT / "cases"
 POISEUILLE = CASES / "poiseuille.toml"
+
+
+def subprocess_env():
+    """This process's environment without what would leak into a child run:
+    PETSC_OPTIONS and the MPI launcher's variables (under mpiexec)."""
+    return {k: v for k, v in os.environ.items() if not k.startswith(("PETSC_OPTIONS", "OMPI_COMM_WORLD", "PMI_"))}
 
 
 class OptionsGuard(options.Snapshot):

@@ -1,18 +1,17 @@
 """The Table 2 benchmark script on Mesh 1 (a few seconds): its outputs exist
 and hold what they claim, with and without a reference run."""
 import json
-import os
 import subprocess
 import sys
 
 import numpy as np
 import pytest
 
-from conftest import ROOT
+from conftest import ROOT, subprocess_env
 
 
 def table2(out, *args):
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("PETSC_OPTIONS", "OMPI_COMM_WORLD", "PMI_"))}
+    env = subprocess_env()
     return subprocess.run([sys.executable, "scripts/table2.py", "--out", str(out), "--meshes", "1",
                            "--solvers", "apgd (default)", "--ranks", "0", "--sweep", *args],
                           cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
@@ -55,7 +54,7 @@ def test_table2_reference_cache_is_written_then_read(tmp_path):
 
 
 def robustness(out, *args):
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("PETSC_OPTIONS", "OMPI_COMM_WORLD", "PMI_"))}
+    env = subprocess_env()
     return subprocess.run([sys.executable, "scripts/robustness.py", "--out", str(out), "--families", "mesh1",
                            "--factors", "0.3", *args], cwd=ROOT, env=env, capture_output=True, text=True,
                           timeout=300)

@@ -9,7 +9,6 @@ nothing written unless the run succeeded.
 Every run is a fresh process (PETSc reads its options once, at start).
 """
 import json
-import os
 import pathlib
 import subprocess
 import sys
@@ -18,7 +17,7 @@ import meshio
 import numpy as np
 import pytest
 
-from conftest import POISEUILLE
+from conftest import POISEUILLE, subprocess_env
 
 SMALL = ["--set", "mesh.h=0.25"]          # 4 x 8 cells: a run takes well under a second
 CONTRACT = ("fields.xdmf", "fields.h5", "summary.json")
@@ -28,7 +27,7 @@ CONSOLE_SCRIPT = pathlib.Path(sys.executable).with_name("petgran")
 def petgran(*args, cwd, console_script=False):
     """Run the command line in a subprocess; returns the CompletedProcess."""
     command = [str(CONSOLE_SCRIPT)] if console_script else [sys.executable, "-m", "petgran.cli"]
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("PETSC_OPTIONS", "OMPI_COMM_WORLD", "PMI_"))}
+    env = subprocess_env()
     return subprocess.run(command + [str(a) for a in args], cwd=cwd, env=env, capture_output=True,
                           text=True, timeout=300)
 
