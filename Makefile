@@ -40,17 +40,17 @@ convergence: setup
 	$(PY) scripts/convergence.py --out bench
 
 # Table 2 / Fig. 15 of the paper on the creeping silo: the committed bench/ files (QUICK=1: Meshes 1-2).
-# Meshes 3-4 run the default and its single deviations (Meshes 1-2 run every solver of the script).
-APGD_VARIANTS := "apgd (default)" "apgd, inner factor 0.1 (previous default)" "apgd, inner factor 0.5" \
-                 "apgd, warm start previous" "apgd, no outer check"
+# Meshes 3-4 run the default and the Cadoux loops (Meshes 1-2 run every solver of the script).
+VARIANTS := "default (folded admm)" "apgd, Cadoux loop (previous default)" "apgd, Cadoux loop, inner factor 0.5" \
+            "admm, Cadoux loop"
 # Mesh 2's reference is the default solver at FB < 1e-3 (the interior point needs minutes there);
 # Mesh 3's is the interior point at FB < 2e-3 (it stalls near 1.1e-3), computed once (25 min) and kept in $(OUT)/references;
 # Mesh 4 has no reference run (it would outlast the table): no velocity-error column there.
 bench-table2 bench-fig15: setup
 	$(PY) scripts/table2.py --out bench --meshes 1
 	$(PY) scripts/table2.py --out bench --meshes 2 --ref-solver projected_gradient --ref-tol 1e-3 --sweep 0.1 --append
-	$(if $(QUICK),,$(PY) scripts/table2.py --out bench --meshes 4 --solvers $(APGD_VARIANTS) --ref-solver none --sweep --append)
-	$(if $(QUICK),,$(PY) scripts/table2.py --out bench --meshes 3 --solvers $(APGD_VARIANTS) "interior point (Clarabel)" \
+	$(if $(QUICK),,$(PY) scripts/table2.py --out bench --meshes 4 --solvers $(VARIANTS) --ref-solver none --sweep --append)
+	$(if $(QUICK),,$(PY) scripts/table2.py --out bench --meshes 3 --solvers $(VARIANTS) "interior point (Clarabel)" \
 	  --ref-solver interior_point --ref-tol 2e-3 --ref-cache $(OUT)/references --sweep --append)
 
 # Delassus products over families of nearby silo meshes, tolerances and inner factors (about 30 min)

@@ -124,7 +124,9 @@ def _projected_gradient(disc, system, rheo, timings, comm):
     timings["solve"] = time.perf_counter() - start
 
     statistics = _statistics(stats, law, lam, gamma)
-    statistics.update(solver="projected_gradient", inner_method=inner.method, inner_fold=inner.fold,
+    statistics.update(solver="projected_gradient", inner_method=inner.method,
+                      inner_fold_method=inner.fold_method if inner.fold_iterations is not None else None,
+                      inner_fold_iterations=inner.fold_iterations, inner_fold_reason=inner.fold_reason,
                       delassus_products=delassus.products,
                       ksp_iterations=ksp_its + delassus.ksp_iterations,
                       ksp_type=ksp.getType(), pc_type=ksp.getPC().getType(), ranks=comm.getSize())

@@ -178,6 +178,10 @@ class Progress:
         self.stagnated = self.window > 0 and it - self.best_it >= self.window
         return it == self.max_it or self.stagnated
 
+    def restart(self, it):
+        """The loop starts afresh at iteration it: so do its windows."""
+        self.best, self.best_it = float("inf"), it
+
     def fail(self, detail, advice):
         """The ConvergenceError of a loop that ended above its tolerance."""
         stats = self.stats
@@ -204,6 +208,7 @@ def solve_dual(W, w, lam, law, tao, context):
                                     "start of each inner solve: secant prediction or the last lambda")
     predictor = SecantWarmStart(law) if warm_start == "secant" else None
     options.set_default("petgran_inner_tao_max_it", str(DEFAULT_INNER_MAX_IT))
+    context.fold = not bingham                # folding by default where there is a shift (inner.py)
     tao.setSolution(lam)
     tao.setFromOptions()
     tao.setUp()
@@ -214,6 +219,7 @@ def solve_dual(W, w, lam, law, tao, context):
         W.mult(lam, Wlam)
     else:
         Wlam.set(0.0)
+    entry = lam.copy(), Wlam.copy()           # where a Cadoux loop after a stalled fold starts
     stats, kind = progress.stats, progress.stats.residual_kind
 
     def outer_done(lam, Wlam):
@@ -222,7 +228,7 @@ def solve_dual(W, w, lam, law, tao, context):
         return law.residual(kind, lam, gamma) < progress.tol
 
     inner_reason = None
-    shift = None
+    shift, start = None, 0                    # start: the Cadoux loop's first iteration
     for it in range(progress.max_it + 1):
         gamma.waxpy(1.0, Wlam, w)
         residual = law.residual(kind, lam, gamma)
@@ -230,17 +236,30 @@ def solve_dual(W, w, lam, law, tao, context):
             break
         if it - progress.best_it >= STALL_WINDOW:
             inner_factor = min(inner_factor, STALL_INNER_FACTOR)
-        if it == 0 and cold:
+        if it == start and cold:
             shift = np.zeros_like(law.shift(gamma))   # s_0 = 0: a true pair (s_0, G(s_0)) next
         else:
             shift = mixing.update(shift, law.shift(gamma))
             if predictor and predictor.predict(shift, lam):
                 W.mult(lam, Wlam)
-        context.prepare(w, Wlam, shift, mixing.omega, outer_done)
-        tao.setTolerances(gatol=inner_factor * max(progress.tol, min(residual, 1.0)))
+        context.prepare(w, Wlam, shift, outer_done)
+        # folding, the inner solve runs until the outer test passes or it stalls
+        tao.setTolerances(gatol=0.0 if context.fold else inner_factor * max(progress.tol, min(residual, 1.0)))
         tao.solve()
         stats.inner_iterations += tao.getIterationNumber()
         inner_reason = tao.getConvergedReason()
+        if context.fold:                          # only the first solve folds
+            context.end_fold(tao.getIterationNumber(), options.reason_name(Reason, inner_reason))
+            if inner_reason != Reason.CONVERGED_USER:
+                # It stalled: the Cadoux loop starts afresh.  From the fold's λ and
+                # shift it took 1133 / 6394 products (Mesh 2, FB < 5e-3 / 2e-3), from
+                # its shift and λ = 0 947 / 4596, from the start 626 / 1645.
+                entry[0].copy(lam), entry[1].copy(Wlam)
+                shift, start = None, it + 1
+                mixing = shift_mixing(law.comm)
+                predictor = SecantWarmStart(law) if predictor else None
+                progress.restart(it + 1)
+            continue
         if predictor:
             predictor.record(shift, lam)
     if not stats.converged:
@@ -250,5 +269,6 @@ def solve_dual(W, w, lam, law, tao, context):
                             "nearly rigid flows (large mu) converge with -petgran_solver interior_point"
                             if progress.stagnated else "raise -petgran_max_it or -petgran_inner_tao_max_it, "
                             "or try another -petgran_inner_method")
-    Wlam.destroy()
+    for vec in (Wlam, *entry):
+        vec.destroy()
     return stats, gamma

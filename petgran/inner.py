@@ -1,8 +1,14 @@
 """Inner SOCQP solver (37)/(43): min_{λ ∈ K} ½ λᵀWλ + λᵀc, as a TAO Python type.
 
-c = w + (s; 0) with the shift s frozen by the Cadoux loop, or updated at
-every iteration from the current γ = Wλ + w when ``-petgran_inner_fold``
-is set (the fixed point folded into the inner loop, as So-bogus does).
+c = w + (s; 0) with the shift s frozen by the Cadoux loop, or — folding,
+``-petgran_inner_fold`` — updated at every iteration from the current
+γ = Wλ + w (the fixed point folded into the inner loop, as So-bogus does).
+A folded solve runs until the outer test passes or FOLD_WINDOW iterations
+bring no 10 % gain on its best residual (reason DIVERGED_USER, at its
+current λ and shift); the Cadoux loop then goes on with the shift frozen
+and the method ``-petgran_inner_method``.  The folded solve has its own
+method, ``-petgran_inner_fold_method`` (default ``admm``).  Folding is the
+default where ADMM applies (below) and μ > 0 somewhere.
 
 Methods of the projected-gradient family (§4.4.3, Alg. 2), one Delassus
 product per iteration, the product of the accepted step reused as the next
@@ -11,7 +17,25 @@ gradient (W is linear: W(λ + t d) = Wλ + t Wd):
 - ``pg``   projected direction d = Π(λ − ξg) − λ, exact line search along d;
 - ``apgd`` Nesterov/FISTA momentum, backtracking on the quadratic upper
   bound, gradient-based adaptive restart;
-- ``spg``  Barzilai–Borwein (BB2) step, no line search.
+- ``spg``  Barzilai–Borwein (BB2) step, no line search;
+- ``admm`` the alternating direction method of multipliers on λ = ζ,
+  ζ ∈ K, in the metric Ξ⁻¹ (Ξ = diag(ξ_q)), over-relaxed (Boyd et al.
+  2011, §3.2 and §3.4.3), penalty σ (``-petgran_inner_admm_penalty``) and
+  relaxation α (``-petgran_inner_admm_relaxation``):
+      λ⁺ = (W + σΞ⁻¹)⁻¹(σΞ⁻¹(ζ − y) − c),   λ̂ = αλ⁺ + (1 − α)ζ,
+      ζ⁺ = Π_K(λ̂ + y),   y⁺ = y + λ̂ − ζ⁺.
+  When A = HᵀΞH on the free velocities (P2-P1d, bulk 1, no inertia: the
+  strain rates of the velocity space are stresses, and the viscous form is
+  Σ_q ξ_q‖γ_q‖²), ΞW is a projection (WΞW = W) and the λ-step is one
+  product: (W + σΞ⁻¹)⁻¹ = (Ξ − ΞWΞ/(1 + σ))/σ.  Checked at set-up on one
+  vector (two products).  Silo, FB < 1e-2, folded ADMM: 44 / 41 / 42
+  products on Meshes 1–3 and 50 on five meshes of 40000–43000 vertices,
+  where the Cadoux loop with APGD takes 169 / 220 / 494 and 236–1896
+  (README).  Its folded fixed point wanders below about 1e-3 on Mesh 1,
+  hence the hand-over to the Cadoux loop at a stall.  The residual and the
+  outer test (at every iteration, unless ``-petgran_inner_outer_check 0``)
+  use the free gradient of λ⁺, Wλ⁺ + c; an outer test passed that way is
+  confirmed with the product Wζ, and the solve ends with the exact Wζ.
 
 Steps are taken in the diagonal metric M = diag(w̄/w_q) (``-petgran_inner_metric
 weights``, the default, or ``identity``): the cone is invariant under a
@@ -21,7 +45,8 @@ step becomes uniform in strain rate on graded meshes (γ_q scales with w_q).
 The best iterate seen (smallest residual) is the one returned.  Stopping:
 max_q ‖Π_K(λ_q − ξ_q g_q) − λ_q‖ ≤ gatol (``-petgran_inner_tao_gatol``),
 at most ``-petgran_inner_tao_max_it`` iterations, or — every
-``-petgran_inner_outer_check`` iterations (default 5, 0: never) — the outer
+``-petgran_inner_outer_check`` iterations (default 5, 0: never; ADMM: every
+iteration unless 0) — the outer
 loop's own stopping test passing at the current λ (reason CONVERGED_USER,
 that λ returned): the last inner solve of a Cadoux loop then ends as soon
 as the whole problem is solved (silo, FB < 1e-2, inner factor 0.1, Table 2:
@@ -34,23 +59,30 @@ from petsc4py import PETSc
 from . import kernels, options
 from .errors import InputError
 
-METHODS = ("apgd", "spg", "pg")
+METHODS = ("apgd", "spg", "pg", "admm")
 METRICS = ("weights", "identity")
 STEP_GROWTH = 1.25       # optimistic step increase after an accepted step
 STEP_SHRINK = 0.5        # backtracking factor
 MAX_BACKTRACKS = 20
 BB_CLAMP = 1e6           # BB steps stay within [ξ0/BB_CLAMP, ξ0·BB_CLAMP]
 OUTER_CHECK = 5          # inner iterations between two evaluations of the outer test
+ADMM_PENALTY = 0.3
+ADMM_RELAXATION = 1.6
+PROJECTION_DEFECT = 1e-6     # admm: largest ‖WΞWx − Wx‖ / ‖Wx‖ accepted
+FOLD_WINDOW, FOLD_GAIN = 30, 0.9
 Reason = PETSc.TAO.Reason
 
 
 class ProjectedGradient:
     """TAO Python context.  Before ``tao.solve()`` the caller sets
-    :meth:`prepare` (w, Wλ, shift); λ is the TAO solution vector."""
+    :meth:`prepare` (w, Wλ, shift); λ is the TAO solution vector.  The
+    caller may set ``fold`` (the default of -petgran_inner_fold) before
+    ``setFromOptions``, and calls :meth:`end_fold` after a stalled fold."""
 
     def __init__(self, W, law):
         self.W, self.law = W, law
         self.method, self.fold, self.metric_kind = "apgd", False, "weights"
+        self.fold_method, self.fold_iterations, self.fold_reason = "admm", None, None
         self.outer_check = OUTER_CHECK
         self.step = None           # ξ, kept across solves (warm start)
         self.w = self.Wlam = None
@@ -63,8 +95,12 @@ class ProjectedGradient:
         prefix = tao.getOptionsPrefix() or ""
         self.method = options.get_choice(prefix, "method", self.method, METHODS,
                                          "projected-gradient variant of the inner SOCQP solver")
-        self.fold = options.get_bool(prefix, "fold", self.fold,
-                                     "update the De Saxce shift at every inner iteration")
+        self.fold = options.get_bool(prefix, "fold", self.fold, "first inner solve: the De Saxce shift "
+                                     "updated at every iteration until the outer test passes or it stalls")
+        self.fold_method = options.get_choice(prefix, "fold_method", self.fold_method, METHODS,
+                                              "method of the folded inner solve")
+        opts = PETSc.Options()
+        self.fold_chosen = any(opts.hasName(prefix + name) for name in ("fold", "fold_method"))
         self.metric_kind = options.get_choice(prefix, "metric", self.metric_kind, METRICS,
                                               "diagonal metric of the projected steps")
         self.outer_check = options.get_int(prefix, "outer_check", self.outer_check,
@@ -72,6 +108,14 @@ class ProjectedGradient:
                                            "stopping test (0: never)")
         if self.outer_check < 0:
             raise InputError(f"-{prefix}outer_check must be >= 0, got {self.outer_check}")
+        if "admm" in self._methods():
+            self.penalty = options.get_real(prefix, "admm_penalty", ADMM_PENALTY,
+                                            "ADMM penalty sigma, in the metric of the xi_q")
+            self.alpha = options.get_real(prefix, "admm_relaxation", ADMM_RELAXATION,
+                                          "ADMM over-relaxation alpha, in (0, 2)")
+            if not (self.penalty > 0 and 0 < self.alpha < 2):
+                raise InputError(f"need -{prefix}admm_penalty > 0 and -{prefix}admm_relaxation in (0, 2), "
+                                 f"got {self.penalty:g} and {self.alpha:g}")
 
     def setUp(self, tao):
         lam = tao.getSolution()
@@ -85,26 +129,63 @@ class ProjectedGradient:
         size = lam.getBlockSize()
         self.work["metric"].array[:] = np.repeat(scale, size)
         self.work["metric_inv"].array[:] = np.repeat(1.0 / scale, size)
+        if "admm" in self._methods():
+            self.work["xi"] = lam.duplicate()
+            self.work["xi"].array[:] = np.repeat(self.law.xi, size)
+            defect = self._projection_defect()
+            if not defect <= PROJECTION_DEFECT:
+                if self.method == "admm" or self.fold_chosen:
+                    raise InputError(f"ADMM (-petgran_inner_method or _fold_method admm) needs A = H^T Xi H "
+                                     f"(P2-P1d, bulk 1, no inertia): |W Xi W x - W x| / |W x| = {defect:.1e}; "
+                                     f"use apgd")
+                self.fold = False            # the default fold: only where ADMM applies
+
+    def _methods(self):
+        """The methods this solve may use."""
+        return (self.method, self.fold_method) if self.fold else (self.method,)
+
+    @property
+    def active(self):
+        """The method of the next inner solve."""
+        return self.fold_method if self.fold else self.method
+
+    def end_fold(self, iterations, reason):
+        """After the folded solve (``iterations`` long, ended by ``reason``,
+        a TAO reason name): the shift frozen, -petgran_inner_method."""
+        self.fold, self.fold_iterations, self.fold_reason, self.step = False, iterations, reason, None
+
+    def _projection_defect(self):
+        """‖WΞWx − Wx‖ / ‖Wx‖ for one random x: 0 up to rounding when ADMM's
+        one-product λ-step is exact (WΞW = W)."""
+        x, Wx, t, Wt = (self.work[name] for name in ("x", "Wd", "y", "Wy"))
+        x.setRandom()
+        self.W.mult(x, Wx)
+        t.pointwiseMult(self.work["xi"], Wx)
+        self.W.mult(t, Wt)
+        Wt.axpy(-1.0, Wx)
+        return Wt.norm() / Wx.norm()
 
     def view(self, tao, viewer):
-        viewer.printfASCII(f"petgran projected gradient: method {self.method}, "
-                           f"shift {'updated every iteration' if self.fold else 'frozen'}, "
+        folding = f"first solve folded by {self.fold_method}" if self.fold else "shift frozen"
+        viewer.printfASCII(f"petgran inner SOCQP solver: method {self.method}, {folding}, "
                            f"step {self.step}\n")
         self.W.view(viewer)
 
-    def prepare(self, w, Wlam, shift, relaxation, outer_done=None):
+    def prepare(self, w, Wlam, shift, outer_done=None):
         """w, the maintained product Wλ, the shift (an array of owned
-        blocks: frozen, or the start of the relaxed updates when folding),
-        and the outer stopping test outer_done(λ, Wλ) → bool (or None)."""
-        self.w, self.Wlam, self.shift, self.relaxation = w, Wlam, shift, relaxation
+        blocks: frozen, or the first one when folding), and the outer
+        stopping test outer_done(λ, Wλ) → bool (or None)."""
+        self.w, self.Wlam, self.shift = w, Wlam, shift
         self.outer_done = outer_done
 
     # -- helpers -------------------------------------------------------------
     def _linear_term(self, Wlam, c):
-        """c = w + (s; 0); when folding s ← (1 − ω)s + ω μ‖γ_T‖ with γ = Wλ + w."""
+        """c = w + (s; 0); folding, s = μ‖γ_T‖ with γ = Wλ + w first
+        (unrelaxed: silo FB < 1e-2, folded ADMM, the relaxation 0.5 of the
+        Cadoux loop took 43 / 81 products on Meshes 2 / 3 against 41 / 42)."""
         if self.fold:
             c.waxpy(1.0, Wlam, self.w)
-            self.shift = (1.0 - self.relaxation) * self.shift + self.relaxation * self.law.shift(c)
+            self.shift = self.law.shift(c)
         c.array[:] = self.w.array + self.shift.ravel()
 
     def _metric_dot(self, which, x, y):
@@ -121,11 +202,25 @@ class ProjectedGradient:
         curvature = Mg.dot(WMg)
         return g.dot(Mg) / curvature if curvature > 0 else 1.0
 
+    def _fold_stalled(self, it, residual):
+        """Folding: FOLD_WINDOW iterations without a 10 % gain on the best
+        residual end the solve (reason DIVERGED_USER); the Cadoux loop then
+        goes on from there with the shift frozen."""
+        if not self.fold:
+            return False
+        best, best_it = self.fold_best
+        if residual < FOLD_GAIN * best:
+            self.fold_best = residual, it
+        return it - self.fold_best[1] >= FOLD_WINDOW
+
     def _objective(self, lam, Wlam, c):
         return 0.5 * lam.dot(Wlam) + lam.dot(c)
 
     # -- the solve -------------------------------------------------------
     def solve(self, tao):
+        if self.active == "admm":
+            self._admm_solve(tao)
+            return
         lam, Wlam, v = tao.getSolution(), self.Wlam, self.work
         gatol = tao.getTolerances()[0]
         max_it = tao.getMaximumIterations()
@@ -138,7 +233,7 @@ class ProjectedGradient:
         theta = 1.0
         lam.copy(v["prev"]), Wlam.copy(v["Wprev"])
         best = np.inf
-        self.history = []
+        self.history, self.fold_best = [], (np.inf, 0)
         reason = Reason.DIVERGED_MAXITS
         for it in range(max_it + 1):
             residual = self.law.inner_residual(lam, g)
@@ -158,21 +253,81 @@ class ProjectedGradient:
             if not np.isfinite(residual):
                 reason = Reason.DIVERGED_NAN
                 break
+            if self._fold_stalled(it, residual):
+                reason = Reason.DIVERGED_USER
+                break
             if it == max_it:
                 break
-            if self.method == "pg":
+            if self.active == "pg":
                 self._pg_step(lam, Wlam, g)
-            elif self.method == "apgd":
+            elif self.active == "apgd":
                 theta = self._apgd_step(lam, Wlam, c, theta)
             else:
                 self._spg_step(lam, Wlam, xi0)
             if self.fold:                     # c only changes with the shift
                 self._linear_term(Wlam, c)
             g.waxpy(1.0, Wlam, c)
-        if residual > best and reason != Reason.CONVERGED_USER:
+        if residual > best and reason not in (Reason.CONVERGED_USER, Reason.DIVERGED_USER):
             v["best"].copy(lam), v["Wbest"].copy(Wlam)
             if self.fold:
                 self._linear_term(Wlam, c)
+        tao.setConvergedReason(reason)
+
+    def _admm_solve(self, tao):
+        """ADMM (module docstring) from ζ = λ, y = −Ξg/σ (the multiplier that
+        makes λ a fixed point when it solves the SOCQP)."""
+        zeta, Wzeta, v = tao.getSolution(), self.Wlam, self.work
+        gatol, max_it = tao.getTolerances()[0], tao.getMaximumIterations()
+        sigma, alpha = self.penalty, self.alpha
+        c, g, y, t, Wt, Wlp = (v[name] for name in ("c", "g", "y", "x", "Wd", "Wy"))
+        xi, lp = v["xi"].array, v["d"].array
+        self._linear_term(Wzeta, c)
+        g.waxpy(1.0, Wzeta, c)
+        y.pointwiseMult(v["xi"], g)
+        y.scale(-1.0 / sigma)
+        self.history, self.fold_best = [], (np.inf, 0)
+        reason, exact = Reason.DIVERGED_MAXITS, True
+        for it in range(max_it + 1):
+            residual = self.law.inner_residual(zeta, g)
+            self.history.append((it, residual))
+            tao.setIterationNumber(it)
+            tao.monitor(its=it, f=self._objective(zeta, Wzeta if exact else Wlp, c), res=residual,
+                        step=sigma)
+            if residual <= gatol:
+                reason = Reason.CONVERGED_GATOL
+                break
+            if self.outer_done and self.outer_check and it > 0 and self.outer_done(zeta, Wlp):
+                self.W.mult(zeta, Wzeta)
+                exact = True
+                if self.outer_done(zeta, Wzeta):
+                    reason = Reason.CONVERGED_USER
+                    break
+            if not np.isfinite(residual):
+                reason = Reason.DIVERGED_NAN
+                break
+            if self._fold_stalled(it, residual):
+                reason = Reason.DIVERGED_USER
+                break
+            if it == max_it:
+                break
+            # λ⁺ = (t − ΞWt/(1 + σ))/σ with t = Ξr = σ(ζ − y) − Ξc, and Wλ⁺ = Wt/(1 + σ)
+            t.array[:] = sigma * (zeta.array - y.array) - xi * c.array
+            self.W.mult(t, Wt)
+            lp[:] = (t.array - xi * Wt.array / (1.0 + sigma)) / sigma
+            Wlp.array[:] = Wt.array / (1.0 + sigma)
+            exact = False
+            lp *= alpha                                   # λ̂ = αλ⁺ + (1 − α)ζ
+            lp += (1.0 - alpha) * zeta.array
+            zeta.array[:] = lp + y.array
+            self.law.project(zeta)
+            y.array[:] += lp - zeta.array
+            if self.fold:
+                self._linear_term(Wlp, c)
+            g.waxpy(1.0, Wlp, c)
+        if not exact:
+            self.W.mult(zeta, Wzeta)
+            if self.fold and reason != Reason.DIVERGED_USER:
+                self._linear_term(Wzeta, c)
         tao.setConvergedReason(reason)
 
     def _projected_direction(self, base, gradient):

@@ -35,15 +35,18 @@ from petgran.output import machine  # noqa: E402
 MESHES = (670, 2703, 10403, 41509)
 PAPER = {"mosek": (71, 116, 564, 6281), "mosek_its": (100, 29, 23, 17),
          "spg": (13, 69, 144, 1098), "spg_its": (88, 79, 33, 47)}
+DEFAULT = "default (folded admm)"
+CADOUX = {"petgran_inner_fold": "0"}           # the Cadoux loop from the first solve
 SOLVERS = {
-    "apgd (default)": {},
-    "apgd, inner factor 0.1 (previous default)": {"petgran_inner_factor": "0.1"},
-    "apgd, inner factor 0.5": {"petgran_inner_factor": "0.5"},
-    "apgd, warm start previous": {"petgran_warm_start": "previous"},
-    "apgd, no outer check": {"petgran_inner_outer_check": "0"},
-    "apgd, CG + BoomerAMG": {"petgran_A_ksp_type": "cg", "petgran_A_pc_type": "hypre"},
-    "spg": {"petgran_inner_method": "spg"},
-    "pg": {"petgran_inner_method": "pg"},
+    DEFAULT: {},
+    "apgd, Cadoux loop (previous default)": CADOUX,
+    "apgd, Cadoux loop, inner factor 0.5": dict(CADOUX, petgran_inner_factor="0.5"),
+    "apgd, Cadoux loop, warm start previous": dict(CADOUX, petgran_warm_start="previous"),
+    "apgd, Cadoux loop, no outer check": dict(CADOUX, petgran_inner_outer_check="0"),
+    "admm, Cadoux loop": dict(CADOUX, petgran_inner_method="admm"),
+    "default, CG + BoomerAMG": {"petgran_A_ksp_type": "cg", "petgran_A_pc_type": "hypre"},
+    "spg, Cadoux loop": dict(CADOUX, petgran_inner_method="spg"),
+    "pg, Cadoux loop": dict(CADOUX, petgran_inner_method="pg"),
     "interior point (Clarabel)": {"petgran_solver": "interior_point"},
 }
 
@@ -112,7 +115,7 @@ def main():
         chosen = args.solvers or tuple(SOLVERS)
         runs = [(name, SOLVERS[name], args.tol) for name in chosen]
         runs += [(name, SOLVERS[name], tol) for tol in args.sweep
-                 for name in ("apgd (default)", "interior point (Clarabel)") if name in chosen]
+                 for name in (DEFAULT, "interior point (Clarabel)") if name in chosen]
         for name, settings, tol in runs:
             row = {"mesh": index + 1, "vertices": disc.mesh.p.shape[1],
                    "velocity_dofs": disc.basis.N, "constraint_points": disc.n_points,
@@ -135,8 +138,8 @@ def main():
             print(f"{label} {seconds:8.2f} s "
                   f"its {row['fixed_point_iterations']:4d} products {row['delassus_products']:6d} "
                   f"FB {row['fb_residual']:.1e} velocity error {_format(row['velocity_error'])}", flush=True)
-        if args.ranks > 1 and "apgd (default)" in chosen:
-            serial = next(r for r in rows if r["mesh"] == index + 1 and r["solver"] == "apgd (default)"
+        if args.ranks > 1 and DEFAULT in chosen:
+            serial = next(r for r in rows if r["mesh"] == index + 1 and r["solver"] == DEFAULT
                           and r["tol"] == args.tol)
             rows.append(parallel_row(args, vertices, serial, ref))
     rows.sort(key=lambda r: r["mesh"])       # stable: each mesh keeps its run order
@@ -198,7 +201,7 @@ def parallel_row(args, vertices, serial, ref):
                "-petgran_max_it", str(args.max_it)]
     row = {k: serial[k] for k in ("mesh", "vertices", "velocity_dofs", "constraint_points",
                                   "linear_solve_seconds", "reference")}
-    row.update(solver=f"apgd (default), mpiexec -n {args.ranks}", tol=args.tol)
+    row.update(solver=f"{DEFAULT}, mpiexec -n {args.ranks}", tol=args.tol)
     done = subprocess.run(command, env=env, capture_output=True, text=True)
     if done.returncode != 0:
         row.update(status=f"failed: {done.stderr.strip().splitlines()[-1] if done.stderr else done.returncode}")

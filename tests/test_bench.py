@@ -13,7 +13,7 @@ from conftest import ROOT, subprocess_env
 def table2(out, *args):
     env = subprocess_env()
     return subprocess.run([sys.executable, "scripts/table2.py", "--out", str(out), "--meshes", "1",
-                           "--solvers", "apgd (default)", "--ranks", "0", "--sweep", *args],
+                           "--solvers", "default (folded admm)", "--ranks", "0", "--sweep", *args],
                           cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
 
 
@@ -24,7 +24,7 @@ def test_table2_writes_rows_figures_and_errors(tmp_path, reference):
     for name in ("table2.md", "table2.json", "fig15.png", "work_precision.png"):
         assert (tmp_path / name).stat().st_size > 0, name
     (row,) = json.loads((tmp_path / "table2.json").read_text())["rows"]
-    assert row["status"] == "ok" and row["solver"] == "apgd (default)"
+    assert row["status"] == "ok" and row["solver"] == "default (folded admm)"
     assert row["fb_residual"] < row["tol"] == 1e-2
     assert row["linear_solve_seconds"] > 0 and row["delassus_products"] > 0
     if reference == "none":
@@ -62,18 +62,18 @@ def robustness(out, *args):
 
 def test_robustness_applies_its_options_and_records_them(tmp_path):
     """The family benchmark on the three Mesh 1-size meshes (seconds), with
-    and without -petgran_inner_method pg: the option reaches every run."""
-    default, pg = tmp_path / "default", tmp_path / "pg"
+    and without -petgran_inner_fold 0: the option reaches every run."""
+    default, cadoux = tmp_path / "default", tmp_path / "cadoux"
     assert robustness(default).returncode == 0
-    done = robustness(pg, "--options=-petgran_inner_method pg")
+    done = robustness(cadoux, "--options=-petgran_inner_fold 0")
     assert done.returncode == 0, done.stderr
-    runs = [json.loads((d / "robustness.json").read_text()) for d in (default, pg)]
-    assert runs[0]["options"] == {} and runs[1]["options"] == {"petgran_inner_method": "pg"}
-    assert "options `-petgran_inner_method pg`" in (pg / "robustness.md").read_text()
+    runs = [json.loads((d / "robustness.json").read_text()) for d in (default, cadoux)]
+    assert runs[0]["options"] == {} and runs[1]["options"] == {"petgran_inner_fold": "0"}
+    assert "options `-petgran_inner_fold 0`" in (cadoux / "robustness.md").read_text()
     for run in runs:
         assert [r["status"] for r in run["rows"]] == ["ok"] * 3
-    # plain projected gradients need more products than APGD on every mesh (173/169/161 against 215/195/246)
-    for apgd, plain in zip(*(run["rows"] for run in runs)):
-        assert plain["products"] > apgd["products"]
+    # the Cadoux loop alone needs more products than the folded ADMM on every mesh
+    for folded, plain in zip(*(run["rows"] for run in runs)):
+        assert plain["products"] > folded["products"]
     bad = robustness(tmp_path / "bad", "--options=3 -petgran_tol")
     assert bad.returncode != 0 and "without an option name" in bad.stderr

@@ -211,7 +211,7 @@ def test_options_are_cleaned_between_tests():
 REFERENCE_RUN = ("rheology.bi=0.3",)
 
 
-@pytest.mark.parametrize("method", ["apgd", "spg", "pg"])
+@pytest.mark.parametrize("method", ["apgd", "spg", "pg", "admm"])
 def test_inner_methods_agree(petsc_options, method):
     _, reference_solution, _ = solved(*REFERENCE_RUN, h=1 / 8)
     petsc_options.set("petgran_inner_method", method)

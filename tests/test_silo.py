@@ -10,8 +10,9 @@ import pytest
 from conftest import CASES, OptionsGuard
 from petgran import case as cases
 from petgran.creeping import solve_creeping
-from petgran.errors import ConvergenceError
+from petgran.errors import ConvergenceError, InputError
 from petgran.fixed_point import STALL_WINDOW
+from petgran.inner import FOLD_WINDOW
 
 SILO = CASES / "silo_creeping.toml"
 FB_TOL = 1e-3
@@ -46,14 +47,20 @@ def test_mesh_1_has_the_papers_size_and_boundaries():
 
 
 @pytest.mark.parametrize("method, tol, agreement", [
+    ("default", FB_TOL, 1e-2),  # folded ADMM, then the Cadoux loop with APGD
     ("apgd", FB_TOL, 1e-2),
+    ("admm", 1e-2, 5e-2),
     ("spg", 1e-2, 5e-2),       # slower methods at the looser tolerance of Table 2's quick run
     ("pg", 1e-2, 5e-2),
 ])
 def test_every_dual_method_matches_the_interior_point_baseline(petsc_options, method, tol, agreement):
-    for key, value in (("petgran_residual", "fischer_burmeister"), ("petgran_tol", tol),
-                       ("petgran_inner_method", method)):
-        petsc_options.set(key, value)
+    """Each inner method in the Cadoux loop alone (no folded first solve),
+    and the default."""
+    petsc_options.set("petgran_residual", "fischer_burmeister")
+    petsc_options.set("petgran_tol", tol)
+    if method != "default":
+        petsc_options.set("petgran_inner_fold", 0)
+        petsc_options.set("petgran_inner_method", method)
     dual = solve_creeping(silo())
     ip = interior_point()
     assert dual.statistics["fischer_burmeister_residual"] < tol
@@ -68,6 +75,7 @@ def test_every_dual_method_matches_the_interior_point_baseline(petsc_options, me
 
 
 def test_anderson_acceleration_saves_fixed_point_iterations(petsc_options):
+    petsc_options.set("petgran_inner_fold", 0)            # the Cadoux loop from the start
     petsc_options.set("petgran_residual", "fischer_burmeister")
     petsc_options.set("petgran_tol", 1e-2)
     accelerated = solve_creeping(silo()).statistics["fixed_point_iterations"]
@@ -121,6 +129,47 @@ def test_a_stall_near_the_tolerance_is_left_with_tighter_inner_solves(petsc_opti
     solution = solve_creeping(silo())
     assert solution.statistics["fischer_burmeister_residual"] < FB_TOL
     assert solution.statistics["fixed_point_iterations"] > STALL_WINDOW
+
+
+def test_folded_admm_solves_mesh_1_in_one_inner_solve(petsc_options):
+    """At Table 2's tolerance the folded ADMM solve ends the whole solve
+    (measured: 44 products) where the Cadoux loop with APGD takes 169."""
+    petsc_options.set("petgran_residual", "fischer_burmeister")
+    petsc_options.set("petgran_tol", 1e-2)
+    folded = solve_creeping(silo())
+    petsc_options.set("petgran_inner_fold", 0)
+    cadoux = solve_creeping(silo())
+    stats = folded.statistics
+    assert stats["fischer_burmeister_residual"] < 1e-2
+    assert stats["inner_fold_method"] == "admm" and stats["fixed_point_iterations"] == 1
+    assert stats["delassus_products"] <= 60
+    assert 2 * stats["delassus_products"] < cadoux.statistics["delassus_products"]
+    assert relative_difference(folded.velocity, interior_point().velocity) < 5e-2
+
+
+def test_a_stalled_fold_hands_over_to_the_cadoux_loop(petsc_options):
+    """FB < 2e-3 on Mesh 1: the folded fixed point stalls above it, and the
+    Cadoux loop with APGD, started afresh, finishes."""
+    petsc_options.set("petgran_residual", "fischer_burmeister")
+    petsc_options.set("petgran_tol", 2e-3)
+    stats = solve_creeping(silo()).statistics
+    assert stats["fischer_burmeister_residual"] < 2e-3
+    assert stats["inner_fold_reason"] == "DIVERGED_USER"
+    assert FOLD_WINDOW < stats["inner_fold_iterations"] < stats["inner_iterations"]
+    assert stats["fixed_point_iterations"] > 1 and stats["inner_method"] == "apgd"
+
+
+def test_admm_needs_the_viscous_form_to_be_the_strain_rate_gram(petsc_options):
+    """bulk ≠ 1 adds a divergence term to A, so WΞW ≠ W: ADMM asked for is
+    refused in one line; the default then does without the fold."""
+    petsc_options.set("petgran_residual", "fischer_burmeister")
+    petsc_options.set("petgran_tol", 1e-2)
+    default = solve_creeping(silo("rheology.bulk=2.0"))
+    assert default.statistics["inner_fold_method"] is None
+    assert default.statistics["fischer_burmeister_residual"] < 1e-2
+    petsc_options.set("petgran_inner_fold_method", "admm")
+    with pytest.raises(InputError, match="needs A = H\\^T Xi H"):
+        solve_creeping(silo("rheology.bulk=2.0"))
 
 
 # -- hard cases ----------------------------------------------------------------
