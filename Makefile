@@ -51,11 +51,13 @@ bench-table2 bench-fig15: setup
 	$(PY) scripts/table2.py --out bench --meshes 2 --ref-solver projected_gradient --ref-tol 1e-3 --sweep 0.1 --append
 	$(if $(QUICK),,$(PY) scripts/table2.py --out bench --meshes 4 --solvers $(VARIANTS) --ref-solver none --sweep --append)
 	$(if $(QUICK),,$(PY) scripts/table2.py --out bench --meshes 3 --solvers $(VARIANTS) "interior point (Clarabel)" \
-	  --ref-solver interior_point --ref-tol 2e-3 --ref-cache $(OUT)/references --sweep --append)
+	  --ref-solver interior_point --ref-tol 2e-3 --ref-cache $(OUT)/references --sweep --default-tols 5e-3 --append)
 
-# Delassus products over families of nearby silo meshes, tolerances and inner factors (about 30 min)
+# Delassus products over families of nearby silo meshes, tolerances and inner factors (about 30 min
+# each): the default, and the Cadoux loop alone (the previous default)
 bench-robustness: setup
 	$(PY) scripts/robustness.py --out bench
+	$(PY) scripts/robustness.py --out bench/cadoux --options="-petgran_inner_fold 0"
 
 clean:
 	rm -rf $(OUT) .pytest_cache

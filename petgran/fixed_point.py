@@ -9,6 +9,9 @@ pairs (s, λ) — ``-petgran_warm_start secant``, or ``previous``: the last
 λ — with the adaptive inner tolerance of So-bogus, 0.3·max(tol, min(r, 1))
 (0.1· for Bingham fluids, μ = 0, and after a stall);
 the inner solve also ends as soon as the outer test passes, see :mod:`inner`).
+By default (where ADMM applies, μ > 0) the first inner solve is folded:
+the shift follows γ at every inner iteration; when it stalls instead of
+passing the outer test, the loop starts afresh from the entry λ.
 
 Options (prefix ``petgran_``): ``-petgran_tol``, ``-petgran_max_it``,
 ``-petgran_residual``, ``-petgran_monitor``, ``-petgran_stagnation`` (shared

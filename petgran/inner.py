@@ -4,9 +4,9 @@ c = w + (s; 0) with the shift s frozen by the Cadoux loop, or — folding,
 ``-petgran_inner_fold`` — updated at every iteration from the current
 γ = Wλ + w (the fixed point folded into the inner loop, as So-bogus does).
 A folded solve runs until the outer test passes or FOLD_WINDOW iterations
-bring no 10 % gain on its best residual (reason DIVERGED_USER, at its
-current λ and shift); the Cadoux loop then goes on with the shift frozen
-and the method ``-petgran_inner_method``.  The folded solve has its own
+bring no 10 % gain on its best residual (reason DIVERGED_USER); the Cadoux
+loop (:mod:`fixed_point`) then starts afresh with the shift frozen and the
+method ``-petgran_inner_method``.  The folded solve has its own
 method, ``-petgran_inner_fold_method`` (default ``admm``).  Folding is the
 default where ADMM applies (below) and μ > 0 somewhere.
 
@@ -29,10 +29,10 @@ gradient (W is linear: W(λ + t d) = Wλ + t Wd):
   Σ_q ξ_q‖γ_q‖²), ΞW is a projection (WΞW = W) and the λ-step is one
   product: (W + σΞ⁻¹)⁻¹ = (Ξ − ΞWΞ/(1 + σ))/σ.  Checked at set-up on one
   vector (two products).  Silo, FB < 1e-2, folded ADMM: 44 / 41 / 42
-  products on Meshes 1–3 and 50 on five meshes of 40000–43000 vertices,
+  products on Meshes 1–3 and 52–54 on five meshes of 40000–43000 vertices,
   where the Cadoux loop with APGD takes 169 / 220 / 494 and 236–1896
-  (README).  Its folded fixed point wanders below about 1e-3 on Mesh 1,
-  hence the hand-over to the Cadoux loop at a stall.  The residual and the
+  (README).  Its folded fixed point wanders below about 5e-3, hence the
+  hand-over to the Cadoux loop at a stall.  The residual and the
   outer test (at every iteration, unless ``-petgran_inner_outer_check 0``)
   use the free gradient of λ⁺, Wλ⁺ + c; an outer test passed that way is
   confirmed with the product Wζ, and the solve ends with the exact Wζ.
@@ -94,7 +94,7 @@ class ProjectedGradient:
     def setFromOptions(self, tao):
         prefix = tao.getOptionsPrefix() or ""
         self.method = options.get_choice(prefix, "method", self.method, METHODS,
-                                         "projected-gradient variant of the inner SOCQP solver")
+                                         "inner SOCQP solver of the Cadoux loop")
         self.fold = options.get_bool(prefix, "fold", self.fold, "first inner solve: the De Saxce shift "
                                      "updated at every iteration until the outer test passes or it stalls")
         self.fold_method = options.get_choice(prefix, "fold_method", self.fold_method, METHODS,

@@ -1,5 +1,7 @@
-"""How robust the Cadoux loop's inner tolerance is: Delassus products of the
-creeping silo over families of nearby meshes, tolerances and inner factors.
+"""How robust the dual solver is: Delassus products of the creeping silo
+over families of nearby meshes, tolerances and inner factors of the Cadoux
+loop (with the default folded first solve, the factor only matters after
+a stalled fold; --options="-petgran_inner_fold 0": the Cadoux loop alone).
 
     python scripts/robustness.py --out bench [--families mesh4 small mesh3] [--factors 0.3 0.4 0.5]
                                  [--options="-petgran_anderson_depth 3 ..."]

@@ -2,6 +2,7 @@
 Fischer–Burmeister tolerance per mesh and solver, beside the paper's figures.
 
     python scripts/table2.py --out bench [--quick] [--tol 1e-2] [--ref-tol 1e-4] [--meshes 1 2] [--append]
+                             [--default-tols 5e-3]
 
 Writes OUT/table2.md, OUT/table2.json, OUT/fig15.png (FB residual against
 wall time) and OUT/work_precision.png (velocity error against wall time,
@@ -96,6 +97,8 @@ def main():
     parser.add_argument("--max-it", type=int, default=2000)
     parser.add_argument("--sweep", type=float, nargs="*", default=[1e-1, 1e-3],
                         help="extra tolerances for the work-precision plot (default and interior point)")
+    parser.add_argument("--default-tols", type=float, nargs="*", default=[],
+                        help="extra tolerances for the default solver alone")
     parser.add_argument("--ranks", type=int, default=2, help="MPI ranks of the parallel run (0: none)")
     args = parser.parse_args()
     os.makedirs(args.out, exist_ok=True)
@@ -116,6 +119,7 @@ def main():
         runs = [(name, SOLVERS[name], args.tol) for name in chosen]
         runs += [(name, SOLVERS[name], tol) for tol in args.sweep
                  for name in (DEFAULT, "interior point (Clarabel)") if name in chosen]
+        runs += [(DEFAULT, SOLVERS[DEFAULT], tol) for tol in args.default_tols if DEFAULT in chosen]
         for name, settings, tol in runs:
             row = {"mesh": index + 1, "vertices": disc.mesh.p.shape[1],
                    "velocity_dofs": disc.basis.N, "constraint_points": disc.n_points,
