@@ -24,9 +24,9 @@ gradient (W is linear: W(λ + t d) = Wλ + t Wd):
   relaxation α (``-petgran_inner_admm_relaxation``):
       λ⁺ = (W + σΞ⁻¹)⁻¹(σΞ⁻¹(ζ − y) − c),   λ̂ = αλ⁺ + (1 − α)ζ,
       ζ⁺ = Π_K(λ̂ + y),   y⁺ = y + λ̂ − ζ⁺.
-  When A = HᵀΞH on the free velocities (P2-P1d, bulk 1, no inertia: the
-  strain rates of the velocity space are stresses, and the viscous form is
-  Σ_q ξ_q‖γ_q‖²), ΞW is a projection (WΞW = W) and the λ-step is one
+  When A = HᵀΞH on the free velocities (P2-P1d or P3-P2d, bulk 1, no
+  inertia: the strain rates of the velocity space are stresses, and the
+  viscous form is Σ_q ξ_q‖γ_q‖²), ΞW is a projection (WΞW = W) and the λ-step is one
   product: (W + σΞ⁻¹)⁻¹ = (Ξ − ΞWΞ/(1 + σ))/σ.  Checked at set-up on one
   vector (two products).  Silo, FB < 1e-2, folded ADMM: 44 / 41 / 42
   products on Meshes 1–3 and 52–54 on five meshes of 40000–43000 vertices,
@@ -136,8 +136,8 @@ class ProjectedGradient:
             if not defect <= PROJECTION_DEFECT:
                 if self.method == "admm" or self.fold_chosen:
                     raise InputError(f"ADMM (-petgran_inner_method or _fold_method admm) needs A = H^T Xi H "
-                                     f"(P2-P1d, bulk 1, no inertia): |W Xi W x - W x| / |W x| = {defect:.1e}; "
-                                     f"use apgd")
+                                     f"(P2-P1d or P3-P2d, bulk 1, no inertia): |W Xi W x - W x| / |W x| = "
+                                     f"{defect:.1e}; use apgd")
                 self.fold = False            # the default fold: only where ADMM applies
 
     def _methods(self):
@@ -202,6 +202,15 @@ class ProjectedGradient:
         curvature = Mg.dot(WMg)
         return g.dot(Mg) / curvature if curvature > 0 else 1.0
 
+    def _end(self, it, residual, max_it):
+        """Why the solve ends at iteration it, whatever the method (a NaN, a
+        stalled fold, the budget), or None."""
+        if not np.isfinite(residual):
+            return Reason.DIVERGED_NAN
+        if self._fold_stalled(it, residual):
+            return Reason.DIVERGED_USER
+        return Reason.DIVERGED_MAXITS if it == max_it else None
+
     def _fold_stalled(self, it, residual):
         """Folding: FOLD_WINDOW iterations without a 10 % gain on the best
         residual end the solve (reason DIVERGED_USER); the Cadoux loop then
@@ -234,7 +243,7 @@ class ProjectedGradient:
         lam.copy(v["prev"]), Wlam.copy(v["Wprev"])
         best = np.inf
         self.history, self.fold_best = [], (np.inf, 0)
-        reason = Reason.DIVERGED_MAXITS
+        reason = None
         for it in range(max_it + 1):
             residual = self.law.inner_residual(lam, g)
             self.history.append((it, residual))
@@ -250,13 +259,8 @@ class ProjectedGradient:
                     and self.outer_done(lam, Wlam)):
                 reason = Reason.CONVERGED_USER
                 break
-            if not np.isfinite(residual):
-                reason = Reason.DIVERGED_NAN
-                break
-            if self._fold_stalled(it, residual):
-                reason = Reason.DIVERGED_USER
-                break
-            if it == max_it:
+            reason = self._end(it, residual, max_it)
+            if reason is not None:
                 break
             if self.active == "pg":
                 self._pg_step(lam, Wlam, g)
@@ -286,7 +290,7 @@ class ProjectedGradient:
         y.pointwiseMult(v["xi"], g)
         y.scale(-1.0 / sigma)
         self.history, self.fold_best = [], (np.inf, 0)
-        reason, exact = Reason.DIVERGED_MAXITS, True
+        reason, exact = None, True
         for it in range(max_it + 1):
             residual = self.law.inner_residual(zeta, g)
             self.history.append((it, residual))
@@ -302,13 +306,8 @@ class ProjectedGradient:
                 if self.outer_done(zeta, Wzeta):
                     reason = Reason.CONVERGED_USER
                     break
-            if not np.isfinite(residual):
-                reason = Reason.DIVERGED_NAN
-                break
-            if self._fold_stalled(it, residual):
-                reason = Reason.DIVERGED_USER
-                break
-            if it == max_it:
+            reason = self._end(it, residual, max_it)
+            if reason is not None:
                 break
             # λ⁺ = (t − ΞWt/(1 + σ))/σ with t = Ξr = σ(ζ − y) − Ξc, and Wλ⁺ = Wt/(1 + σ)
             t.array[:] = sigma * (zeta.array - y.array) - xi * c.array
