@@ -26,9 +26,9 @@ gradient (W is linear: W(λ + t d) = Wλ + t Wd):
       ζ⁺ = Π_K(λ̂ + y),   y⁺ = y + λ̂ − ζ⁺.
   When A = HᵀΞH on the free velocities (P2-P1d or P3-P2d, bulk 1, no
   inertia: the strain rates of the velocity space are stresses, and the
-  viscous form is Σ_q ξ_q‖γ_q‖²), ΞW is a projection (WΞW = W) and the λ-step is one
-  product: (W + σΞ⁻¹)⁻¹ = (Ξ − ΞWΞ/(1 + σ))/σ.  Checked at set-up on one
-  vector (two products).  Silo, FB < 1e-2, folded ADMM: 44 / 41 / 42
+  viscous form is Σ_q ξ_q‖γ_q‖²), ΞW is a projection (WΞW = W) and the
+  λ-step is one product: (W + σΞ⁻¹)⁻¹ = (Ξ − ΞWΞ/(1 + σ))/σ.  Checked at
+  set-up on one vector (two products).  Silo, FB < 1e-2, folded ADMM: 44 / 41 / 42
   products on Meshes 1–3 and 52–54 on five meshes of 40000–43000 vertices,
   where the Cadoux loop with APGD takes 169 / 220 / 494 and 236–1896
   (README).  Its folded fixed point wanders below about 5e-3, hence the
@@ -77,7 +77,7 @@ class ProjectedGradient:
     """TAO Python context.  Before ``tao.solve()`` the caller sets
     :meth:`prepare` (w, Wλ, shift); λ is the TAO solution vector.  The
     caller may set ``fold`` (the default of -petgran_inner_fold) before
-    ``setFromOptions``, and calls :meth:`end_fold` after a stalled fold."""
+    ``setFromOptions``, and calls :meth:`end_fold` after the folded solve."""
 
     def __init__(self, W, law):
         self.W, self.law = W, law
@@ -213,8 +213,7 @@ class ProjectedGradient:
 
     def _fold_stalled(self, it, residual):
         """Folding: FOLD_WINDOW iterations without a 10 % gain on the best
-        residual end the solve (reason DIVERGED_USER); the Cadoux loop then
-        goes on from there with the shift frozen."""
+        residual end the solve (reason DIVERGED_USER)."""
         if not self.fold:
             return False
         best, best_it = self.fold_best
@@ -325,8 +324,6 @@ class ProjectedGradient:
             g.waxpy(1.0, Wlp, c)
         if not exact:
             self.W.mult(zeta, Wzeta)
-            if self.fold and reason != Reason.DIVERGED_USER:
-                self._linear_term(Wzeta, c)
         tao.setConvergedReason(reason)
 
     def _projected_direction(self, base, gradient):
