@@ -122,7 +122,9 @@ def test_outer_test_inside_the_inner_solve_ends_the_solve_earlier(petsc_options)
 def test_a_stall_near_the_tolerance_is_left_with_tighter_inner_solves(petsc_options):
     """Inner factor 0.5 at FB < 1e-3 stalls near 1.5e-3 on Mesh 1 when kept
     (measured: stopped by the stagnation test after 110 iterations); after
-    STALL_WINDOW iterations without a 10% gain the factor drops to 0.1."""
+    STALL_WINDOW iterations without a 10% gain the factor drops to 0.1
+    (the Cadoux loop from the first solve)."""
+    petsc_options.set("petgran_inner_fold", 0)
     petsc_options.set("petgran_residual", "fischer_burmeister")
     petsc_options.set("petgran_tol", FB_TOL)
     petsc_options.set("petgran_inner_factor", 0.5)
