@@ -272,8 +272,6 @@ class ProjectedGradient:
             g.waxpy(1.0, Wlam, c)
         if residual > best and reason not in (Reason.CONVERGED_USER, Reason.DIVERGED_USER):
             v["best"].copy(lam), v["Wbest"].copy(Wlam)
-            if self.fold:
-                self._linear_term(Wlam, c)
         tao.setConvergedReason(reason)
 
     def _admm_solve(self, tao):
