@@ -10,6 +10,8 @@ from dataclasses import dataclass
 import numpy as np
 from petsc4py import PETSc
 
+from . import kernels
+
 
 def petsc_version():
     return ".".join(map(str, PETSc.Sys.getVersion()))
@@ -78,12 +80,18 @@ class Layout:
         ``cols`` are "velocity" or "stress"."""
         (nloc_r, n_r), (r0, r1) = self._sizes(rows)
         (nloc_c, n_c), _ = self._sizes(cols)
-        local = csr[self._order(rows)[r0:r1]][:, self._order(cols)].tocsr()
-        local.sort_indices()
-        mat = PETSc.Mat().createAIJ(size=((nloc_r, n_r), (nloc_c, n_c)),
-                                    csr=(local.indptr.astype(PETSc.IntType),
-                                         local.indices.astype(PETSc.IntType),
-                                         local.data),
+        csr = csr.tocsr()
+        csr.sum_duplicates()
+        owned = self._order(rows)[r0:r1].astype(PETSc.IntType)
+        new_column = np.empty(n_c, dtype=PETSc.IntType)
+        new_column[self._order(cols)] = np.arange(n_c)
+        indptr = np.zeros(len(owned) + 1, dtype=PETSc.IntType)
+        np.cumsum(np.diff(csr.indptr)[owned], out=indptr[1:])
+        indices, data = np.empty(indptr[-1], dtype=PETSc.IntType), np.empty(indptr[-1])
+        kernels.permute_csr(csr.indptr.astype(PETSc.IntType, copy=False),
+                            csr.indices.astype(PETSc.IntType, copy=False),
+                            csr.data, owned, new_column, indptr, indices, data)
+        mat = PETSc.Mat().createAIJWithArrays(size=((nloc_r, n_r), (nloc_c, n_c)), csr=(indptr, indices, data),
                                     comm=self.comm)
         if rows == cols == "velocity":
             mat.setBlockSize(self.dim)

@@ -144,34 +144,40 @@ def _constraint_operator(mesh, pair):
     phi = _reference_values(pair.stress_order, qpoints)       # (n_s, n_p)
     # B_e[i, c, n] = ∫_e α_i · 2 χ⁻¹(D(φ_n))_c   (the 2 is ⟨·,·⟩ = :/2)
     b_local = np.einsum("ip,nepc->eicn", phi, strain * (2.0 * strain_basis.dx)[None, :, :, None])
+    element_dofs = strain_basis.element_dofs.T                # (n_el, n_v)
     n_el, n_s, s, n_v = b_local.shape
-    cols = np.broadcast_to(strain_basis.element_dofs.T[:, None, None, :], b_local.shape)
 
     if pair.discontinuous:
         cpoints, cweights = get_quadrature(RefTri, pair.constraint_rule_order)
         r = _reference_values(pair.stress_order, cpoints).T     # R_ref (n_Q, n_s)
         if r.shape[0] != r.shape[1]:
             raise NotImplementedError("constraint rule and stress space differ in size")
-        h_local = np.einsum("iq,eicn->eqcn", np.linalg.inv(r), b_local)   # R^{-T} B_e
-        rows = (np.arange(n_el)[:, None, None, None] * n_s
-                + np.arange(n_s)[None, :, None, None]) * s + np.arange(s)[None, None, :, None]
+        nodal = np.linalg.inv(r)          # stress nodal values from point values
+        h_local = np.einsum("iq,eicn->eqcn", nodal, b_local)   # R^{-T} B_e
         cbasis = (strain_basis if pair.constraint_rule_order == pair.strain_rule_order
                   else Basis(mesh, velocity, quadrature=(cpoints, cweights)))
         coords = np.moveaxis(np.asarray(cbasis.global_coordinates()), 0, -1).reshape(-1, mesh.dim())
         weights = cbasis.dx.reshape(-1)
         elements = np.repeat(np.arange(n_el), n_s)
-        nodal = np.linalg.inv(r)          # stress nodal values from point values
-        n_points = n_el * n_s
-    else:
-        h_local = b_local
+        # each row (point, component) is one element's: CSR with its dofs sorted, no duplicates
+        order = np.argsort(element_dofs, axis=1)
+        values = np.take_along_axis(h_local, order[:, None, None, :], axis=3)
+        columns = np.broadcast_to(np.take_along_axis(element_dofs, order, axis=1)[:, None, None, :],
+                                  values.shape)
+        n_rows = n_el * n_s * s
+        H = sp.csr_matrix((values.ravel(), columns.ravel(), np.arange(0, n_rows * n_v + 1, n_v)),
+                          shape=(n_rows, strain_basis.N))
+        H.has_sorted_indices = True
+    else:                                 # a vertex's rows sum over its elements
         rows = mesh.t.T[:, :, None, None] * s + np.arange(s)[None, None, :, None]
         coords = mesh.p.T.copy()
         lumped = np.einsum("ip,ep->ei", phi, strain_basis.dx)
         weights = np.bincount(mesh.t.T.ravel(), lumped.ravel(), minlength=mesh.p.shape[1])
-        elements, nodal, n_points = None, None, mesh.p.shape[1]
-    rows = np.broadcast_to(rows, b_local.shape)
-    H = sp.coo_matrix((h_local.ravel(), (rows.ravel(), cols.ravel())),
-                      shape=(n_points * s, strain_basis.N)).tocsr()
+        elements, nodal = None, None
+        cols = np.broadcast_to(element_dofs[:, None, None, :], b_local.shape)
+        rows = np.broadcast_to(rows, b_local.shape)
+        H = sp.coo_matrix((b_local.ravel(), (rows.ravel(), cols.ravel())),
+                          shape=(mesh.p.shape[1] * s, strain_basis.N)).tocsr()
     H.eliminate_zeros()
     return H, coords, weights, elements, nodal
 
@@ -297,11 +303,13 @@ def eliminate_dirichlet(disc):
     u_d[dofs] = values
     keep = np.ones(n)
     keep[dofs] = 0.0
-    free = sp.diags(keep)
-    A = (free @ disc.A @ free + sp.diags(1.0 - keep)).tocsr()
+    A, H = disc.A.tocsr(copy=True), disc.H.tocsr(copy=True)
+    A.data *= keep[A.indices] * np.repeat(keep, np.diff(A.indptr))
+    A.eliminate_zeros()
+    A = (A + sp.diags(1.0 - keep)).tocsr()
     l = disc.l - disc.A @ u_d
     l[dofs] = values
-    H = (disc.H @ free).tocsr()
+    H.data *= keep[H.indices]
     H.eliminate_zeros()
     k = disc.H @ u_d
     return A, H, l, k

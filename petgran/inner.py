@@ -122,6 +122,7 @@ class ProjectedGradient:
         names = ("c", "g", "Mg", "x", "d", "Wd", "y", "Wy", "prev", "Wprev", "best", "Wbest",
                  "metric", "metric_inv", "tmp")
         self.work = {name: lam.duplicate() for name in names}
+        self.work_shift = np.empty((self.law.n, lam.getBlockSize()))
         if self.metric_kind == "weights":
             scale = self.law.weight_metric()
         else:
@@ -185,7 +186,7 @@ class ProjectedGradient:
         Cadoux loop took 43 / 81 products on Meshes 2 / 3 against 41 / 42)."""
         if self.fold:
             c.waxpy(1.0, Wlam, self.w)
-            self.shift = self.law.shift(c)
+            self.shift = self.law.shift(c, out=self.work_shift)
         c.array[:] = self.w.array + self.shift.ravel()
 
     def _metric_dot(self, which, x, y):

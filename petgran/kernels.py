@@ -1,6 +1,7 @@
 """Compiled kernels of the inner loop's hot spots: the frictional law
-(Bi = 0), the f_AC residual (any Bi) and the fused vector updates of an
-APGD step.
+(Bi = 0), the De Saxcé shift, the f_AC residual (any Bi) and the fused
+vector updates of an APGD step; and, for :mod:`algebra`, the renumbering
+of a sparse matrix.
 
 Each pointwise kernel is the closed form of :mod:`rheology` written as one loop over
 the points of an (n, s) array, s = 3 or 6, fused with the max-norm
@@ -117,6 +118,18 @@ def fischer_burmeister(lam, gamma, xi, mu):
 
 
 @njit(cache=True)
+def de_saxce_shift(gamma, mu, out):
+    """out[i] = (μ_i‖γ_T,i‖; 0) (rheology's shift of Alg. 1): numpy's norm
+    over the short axis took 6 ms on silo Mesh 4's points, this 1 ms."""
+    for i in range(gamma.shape[0]):
+        t2 = 0.0
+        for k in range(1, gamma.shape[1]):
+            t2 += gamma[i, k] * gamma[i, k]
+            out[i, k] = 0.0
+        out[i, 0] = mu[i] * np.sqrt(t2)
+
+
+@njit(cache=True)
 def alart_curnier(lam, gamma, xi, mu, bi):
     """max_i ‖f_AC(λ_i, γ_i)‖ (rheology.f_ac with ξ_N = ξ_T = ξ_i, any Bi)."""
     size = lam.shape[1]
@@ -161,6 +174,29 @@ def projected_step(step, base, gradient, metric, mu, x, d):
             d[i, k] = x[i, k] - base[i, k]
 
 
+# -- the renumbering of a sparse matrix (algebra.py)
+
+
+@njit(cache=True)
+def permute_csr(indptr, indices, data, rows, new_column, out_indptr, out_indices, out_data):
+    """Rows ``rows`` (new → old) of a CSR matrix with column c renamed
+    new_column[c], each row sorted by insertion (rows are short): PETSc's
+    CSR input wants sorted rows, and scipy's fancy indexing and sort took
+    0.3 s per matrix on silo Mesh 4."""
+    pos = 0
+    out_indptr[0] = 0
+    for r in range(rows.shape[0]):
+        start = pos
+        for k in range(indptr[rows[r]], indptr[rows[r] + 1]):
+            column, value, j = new_column[indices[k]], data[k], pos
+            while j > start and out_indices[j - 1] > column:
+                out_indices[j], out_data[j] = out_indices[j - 1], out_data[j - 1]
+                j -= 1
+            out_indices[j], out_data[j] = column, value
+            pos += 1
+        out_indptr[r + 1] = pos
+
+
 def compile_all():
     """Compile every kernel (or read it from the cache) on one-point arrays,
     so that the timings of a solve do not include it (creeping.py)."""
@@ -169,5 +205,9 @@ def compile_all():
     inner_residual(one, one, row, row)
     fischer_burmeister(one, one, row, row)
     alart_curnier(one, one, row, row, row)
+    de_saxce_shift(one, row, np.empty((1, 3)))
+    index = np.zeros(1, dtype=np.int32)
+    permute_csr(np.array([0, 1], dtype=np.int32), index, row, index, index,
+                np.empty(2, dtype=np.int32), np.empty(1, dtype=np.int32), np.empty(1))
     extrapolate(0.5, *(np.ones(3) for _ in range(8)))
     projected_step(0.5, one, one, one, row, np.empty((1, 3)), np.empty((1, 3)))

@@ -55,11 +55,12 @@ class Law:
         self._blocks(x)[:] = rheology.project_cone(trial, self.mu, self.bi)
         d.waxpy(-1.0, base, x)
 
-    def shift(self, gamma):
-        """(s; 0) with s = μ‖γ_T‖ (Alg. 1), as an array of owned blocks."""
+    def shift(self, gamma, out=None):
+        """(s; 0) with s = μ‖γ_T‖ (Alg. 1), as an array of owned blocks
+        (``out`` if given)."""
         blocks = self._blocks(gamma)
-        out = np.zeros_like(blocks)
-        out[:, 0] = self.mu * np.linalg.norm(blocks[:, 1:], axis=1)
+        out = np.empty_like(blocks) if out is None else out
+        kernels.de_saxce_shift(blocks, self.mu, out)
         return out
 
     def weight_metric(self):

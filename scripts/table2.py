@@ -137,7 +137,9 @@ def main():
                        inner_iterations=st["inner_iterations"], delassus_products=st["delassus_products"],
                        fb_residual=st["fischer_burmeister_residual"],
                        velocity_error=velocity_error(sol.velocity, ref),
-                       ratio_to_linear_solve=seconds / linear, history=st["history"])
+                       ratio_to_linear_solve=seconds / linear,
+                       solve_ratio_to_linear_solve=_nonsmooth_seconds(sol.timings) / linear,
+                       timings=sol.timings, history=st["history"])
             rows.append(row)
             print(f"{label} {seconds:8.2f} s "
                   f"its {row['fixed_point_iterations']:4d} products {row['delassus_products']:6d} "
@@ -220,10 +222,18 @@ def parallel_row(args, vertices, serial, ref):
                fb_residual=st["fischer_burmeister_residual"],
                velocity_error=velocity_error(velocity, ref, vertices_only=True),
                ratio_to_linear_solve=seconds / serial["linear_solve_seconds"],
+               solve_ratio_to_linear_solve=_nonsmooth_seconds(summary["timings"]) / serial["linear_solve_seconds"],
+               timings=summary["timings"],
                speedup=serial["seconds"] / seconds if serial.get("status") == "ok" else None,
                history=st["history"])
     print(f"mesh {row['mesh']} {row['solver']:28s} {seconds:8.2f} s speed-up {row['speedup']}", flush=True)
     return row
+
+
+def _nonsmooth_seconds(timings):
+    """The nonsmooth solve once A and H are assembled: their PETSc copies,
+    the factorisation, the solver's set-up and the solve."""
+    return timings["setup"] + timings["solve"]
 
 
 def write(args, rows):
@@ -238,11 +248,14 @@ def write(args, rows):
              "FB tol column.  Velocity error: max-norm, relative, against the reference run of the "
              "last column.  Seconds: assembly + set-up + solve.  One linear solve: the "
              "default velocity solver (CHOLMOD Cholesky) on the same A, factorisation included.  "
+             "Set-up + solve: the seconds without the assembly of A, H and the right-hand sides "
+             "(set-up: their PETSc copies, the factorisation, the inner solver's set-up).  "
              "Paper: 4-core Xeon W3520 (2009), Rheolef + MOSEK, tolerance not stated.", "",
              "| mesh | vertices | velocity dofs | points | solver | FB tol | s | fixed-point its | inner its "
              "| Delassus products | FB residual | velocity error | one linear solve (s) | s / linear solve "
-             "| MPI speed-up | paper SPG s (its) | paper MOSEK s (its) | reference |",
-             "|" + "---|" * 18]
+             "| set-up + solve / linear solve | MPI speed-up | paper SPG s (its) | paper MOSEK s (its) "
+             "| reference |",
+             "|" + "---|" * 19]
     for r in rows:
         m = r["mesh"] - 1
         paper = f"{PAPER['spg'][m]} ({PAPER['spg_its'][m]}) | {PAPER['mosek'][m]} ({PAPER['mosek_its'][m]})"
@@ -250,13 +263,14 @@ def write(args, rows):
                 f"| {r['solver']} | {r['tol']:g} ")
         if r["status"] != "ok":
             status = r["status"].split(";")[0] + ("; stagnated" if "stagnated" in r["status"] else "")
-            lines.append(head + f"| {status} | | | | | | {r['linear_solve_seconds']:.3g} | | "
+            lines.append(head + f"| {status} | | | | | | {r['linear_solve_seconds']:.3g} | | | "
                          f"| {paper} | {r['reference']} |")
             continue
         speedup = f"{r['speedup']:.2f}" if r.get("speedup") else ""
         lines.append(head + f"| {r['seconds']:.2f} | {r['fixed_point_iterations']} | {r['inner_iterations']} "
                      f"| {r['delassus_products']} | {r['fb_residual']:.1e} | {_format(r['velocity_error'])} "
-                     f"| {r['linear_solve_seconds']:.3g} | {r['ratio_to_linear_solve']:.0f} | {speedup} | {paper} "
+                     f"| {r['linear_solve_seconds']:.3g} | {r['ratio_to_linear_solve']:.0f} "
+                     f"| {r['solve_ratio_to_linear_solve']:.1f} | {speedup} | {paper} "
                      f"| {r['reference']} |")
     with open(os.path.join(args.out, "table2.md"), "w") as handle:
         handle.write("\n".join(lines) + "\n")

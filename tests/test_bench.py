@@ -27,13 +27,15 @@ def test_table2_writes_rows_figures_and_errors(tmp_path, reference):
     assert row["status"] == "ok" and row["solver"] == "default (folded admm)"
     assert row["fb_residual"] < row["tol"] == 1e-2
     assert row["linear_solve_seconds"] > 0 and row["delassus_products"] > 0
+    # the set-up + solve column leaves the assembly out of the whole run's seconds
+    assert 0 < row["solve_ratio_to_linear_solve"] < row["ratio_to_linear_solve"]
     if reference == "none":
         assert row["velocity_error"] is None and row["reference"] == "none"
     else:
         # FB < 1e-2 against FB < 1e-3: the error is of the order of the tolerance, not zero
         assert 1e-4 < row["velocity_error"] < 5e-2
     line = next(l for l in (tmp_path / "table2.md").read_text().splitlines() if l.startswith("| 1 |"))
-    assert len(line.strip("|").split("|")) == 18
+    assert len(line.strip("|").split("|")) == 19
 
 
 def test_table2_reference_cache_is_written_then_read(tmp_path):
