@@ -91,6 +91,7 @@ def _statistics(stats, law, lam, gamma):
         "de_saxce_residual": law.de_saxce(lam, gamma),
         "fischer_burmeister_residual": law.fischer_burmeister(lam, gamma),
         "history": stats.history,
+        "fold_history": stats.fold_history,
     }
 
 

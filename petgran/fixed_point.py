@@ -142,6 +142,7 @@ class FixedPointStats:
     residual: float = float("nan")
     residual_kind: str = RESIDUALS[0]
     history: list = field(default_factory=list)   # (outer it, wall time, stopping residual)
+    fold_history: list = field(default_factory=list)  # (wall time, stopping residual) in the fold
     converged: bool = False
 
 
@@ -226,9 +227,13 @@ def solve_dual(W, w, lam, law, tao, context):
     stats, kind = progress.stats, progress.stats.residual_kind
 
     def outer_done(lam, Wlam):
-        """The stopping test at an inner iterate (γ = Wλ + w, as below)."""
+        """The stopping test at an inner iterate (γ = Wλ + w, as below),
+        recorded while folding: the fold is the whole solve at FB < 1e-2."""
         gamma.waxpy(1.0, Wlam, w)
-        return law.residual(kind, lam, gamma) < progress.tol
+        residual = law.residual(kind, lam, gamma)
+        if context.fold:
+            stats.fold_history.append((time.perf_counter() - progress.start, residual))
+        return residual < progress.tol
 
     inner_reason = None
     shift, start = None, 0                    # start: the Cadoux loop's first iteration

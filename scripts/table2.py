@@ -139,7 +139,7 @@ def main():
                        velocity_error=velocity_error(sol.velocity, ref),
                        ratio_to_linear_solve=seconds / linear,
                        solve_ratio_to_linear_solve=_nonsmooth_seconds(sol.timings) / linear,
-                       timings=sol.timings, history=st["history"])
+                       timings=sol.timings, history=st["history"], fold_history=st["fold_history"])
             rows.append(row)
             print(f"{label} {seconds:8.2f} s "
                   f"its {row['fixed_point_iterations']:4d} products {row['delassus_products']:6d} "
@@ -225,7 +225,7 @@ def parallel_row(args, vertices, serial, ref):
                solve_ratio_to_linear_solve=_nonsmooth_seconds(summary["timings"]) / serial["linear_solve_seconds"],
                timings=summary["timings"],
                speedup=serial["seconds"] / seconds if serial.get("status") == "ok" else None,
-               history=st["history"])
+               history=st["history"], fold_history=st["fold_history"])
     print(f"mesh {row['mesh']} {row['solver']:28s} {seconds:8.2f} s speed-up {row['speedup']}", flush=True)
     return row
 
@@ -288,8 +288,9 @@ def plot(args, rows, info):
     fig, axes = plt.subplots(1, len(meshes_run), figsize=(6 * len(meshes_run), 4.5), squeeze=False)
     for ax, m in zip(axes[0], meshes_run):
         for r in (r for r in ok if r["mesh"] == m and r["tol"] == args.tol):
-            ax.semilogy([h[1] for h in r["history"]], [h[2] for h in r["history"]], marker=".",
-                        label=r["solver"])
+            # the fold's outer tests between the fixed point's own iterations
+            curve = sorted([tuple(h[1:]) for h in r["history"]] + [tuple(h) for h in r.get("fold_history", [])])
+            ax.semilogy([t for t, _ in curve], [res for _, res in curve], marker=".", label=r["solver"])
         ax.set(title=f"Mesh {m}", xlabel="wall time of the fixed point (s)",
                ylabel="Fischer-Burmeister residual (max over points)")
         ax.grid(True, which="both", alpha=0.3)

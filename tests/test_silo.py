@@ -147,6 +147,11 @@ def test_folded_admm_solves_mesh_1_in_one_inner_solve(petsc_options):
     assert stats["delassus_products"] <= 60
     assert 2 * stats["delassus_products"] < cadoux.statistics["delassus_products"]
     assert relative_difference(folded.velocity, interior_point().velocity) < 5e-2
+    # the fold's outer tests are its residual history (Fig. 15): in time order, ending below tol
+    times, residuals = zip(*stats["fold_history"])
+    assert len(times) >= stats["inner_fold_iterations"] - 1 and list(times) == sorted(times)
+    assert residuals[-1] < 1e-2 < residuals[0]
+    assert cadoux.statistics["fold_history"] == []
 
 
 def test_a_stalled_fold_hands_over_to_the_cadoux_loop(petsc_options):
