@@ -231,9 +231,13 @@ def solve_dual(W, w, lam, law, tao, context):
         recorded while folding: the fold is the whole solve at FB < 1e-2."""
         gamma.waxpy(1.0, Wlam, w)
         residual = law.residual(kind, lam, gamma)
-        if context.fold:
+        if folding:
             stats.fold_history.append((time.perf_counter() - progress.start, residual))
         return residual < progress.tol
+
+    # a flag, not context.fold: the closure is kept by the context (prepare), and a
+    # cycle through the TAO context is collected after PETSc at exit (a SEGV on failure)
+    folding = context.fold
 
     inner_reason = None
     shift, start = None, 0                    # start: the Cadoux loop's first iteration
@@ -258,6 +262,7 @@ def solve_dual(W, w, lam, law, tao, context):
         inner_reason = tao.getConvergedReason()
         if context.fold:                          # only the first solve folds
             context.end_fold(tao.getIterationNumber(), options.reason_name(Reason, inner_reason))
+            folding = False
             if inner_reason != Reason.CONVERGED_USER:
                 # It stalled: the Cadoux loop starts afresh.  From the fold's λ and
                 # shift it took 1133 / 6394 products (Mesh 2, FB < 5e-3 / 2e-3), from
