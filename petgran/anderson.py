@@ -1,4 +1,6 @@
-"""Anderson acceleration of the De Saxcé shift in Cadoux's fixed point.
+"""Anderson acceleration of the De Saxcé shift in Cadoux's fixed point
+(:class:`Anderson`) and of the folded ADMM iteration (:class:`ADMMAnderson`,
+inner.py).
 
 The outer loop of Alg. 1 is a fixed point s = G(s), G(s) = μ‖γ_T(λ(s))‖:
 plain iteration (s ← G(s)) oscillates on the silo and relaxation
@@ -22,6 +24,8 @@ import numpy as np
 
 RESTART_GROWTH = 2.0
 RCOND = 1e-10
+ADMM_REGULARISATION = 1e-8   # ADMMAnderson: δ relative to the mean eigenvalue of ΔFᵀΔF
+STILL = 1e-20                # ADMMAnderson: ‖f‖² ≤ STILL ‖G(x)‖², a step that did not move
 
 
 class Anderson:
@@ -60,3 +64,58 @@ class Anderson:
             for t, ds, df in zip(theta, dS, dF):
                 step -= t * (ds + self.omega * df)
         return np.maximum(step, 0.0).reshape(s.shape)
+
+
+class ADMMAnderson:
+    """Type-II Anderson acceleration (Walker & Ni 2011) of the folded ADMM
+    map x = (u, Wλ⁺) ↦ (u⁺, Wλ⁺⁺), u = ζ + y the Douglas–Rachford variable
+    (ζ = Π_K(u), y = u − ζ) and Wλ⁺ the product the fold's shift is computed
+    from, so that the mixed state is consistent (W is linear) and ζ stays in
+    K.  Residuals f = G(x) − x are measured in the metric (Ξ⁻¹, Ξ); the last
+    m differences ΔG, ΔF live in ring buffers with their Gram matrix updated
+    one row per iteration (no product):
+        θ = argmin ‖f − ΔF θ‖² + δ‖θ‖²,   x⁺ = G(x) − ΔG θ.
+    Buffers are preallocated and swapped (fresh arrays cost page faults)."""
+
+    def __init__(self, depth, xi, u, Wlam, comm):
+        self.depth, self.comm, self.n = depth, comm, u.size
+        size = 2 * self.n
+        self.sqrt_w = np.sqrt(np.concatenate([1.0 / xi, xi]))
+        self.dG = np.zeros((depth, size))         # ΔG, plain
+        self.dF = np.zeros((depth, size))         # ΔF, scaled by √w
+        self.gram = np.zeros((depth, depth))
+        self.count, self.slot = 0, 0
+        self.x = np.concatenate([u, Wlam])
+        self.g, self.g_prev, self.f, self.f_prev, self.mixed = (np.empty(size) for _ in range(5))
+        self.paired = False                       # a previous (g, f) exists
+
+    def update(self, u_image, Wlam_image):
+        """The mixed u from the image (u⁺, Wλ⁺) of the current state; the
+        mixed Wλ⁺ is written into Wlam_image in place.  The u returned is
+        valid until the next update."""
+        n, g, f = self.n, self.g, self.f
+        g[:n], g[n:] = u_image, Wlam_image
+        np.subtract(g, self.x, out=f)
+        f *= self.sqrt_w
+        if not self.paired and self.comm.allreduce(float(f @ f)) <= STILL * self.comm.allreduce(float(g @ g)):
+            self.x, self.g = g, self.x  # a step that did not move (the first from y = −Ξg/σ): no pair
+            return g[:n]
+        mixed = g
+        if self.paired:
+            j = self.slot
+            np.subtract(g, self.g_prev, out=self.dG[j])
+            np.subtract(f, self.f_prev, out=self.dF[j])
+            self.count, self.slot = min(self.count + 1, self.depth), (j + 1) % self.depth
+            k = self.count
+            products = self.comm.allreduce(np.array([self.dF[:k] @ f, self.dF[:k] @ self.dF[j]]))
+            self.gram[j, :k] = self.gram[:k, j] = products[1]
+            normal = self.gram[:k, :k] + (ADMM_REGULARISATION * np.trace(self.gram[:k, :k]) / k
+                                          * np.eye(k))
+            theta = np.linalg.lstsq(normal, products[0], rcond=RCOND)[0]
+            mixed = np.subtract(g, np.dot(theta, self.dG[:k], out=self.mixed), out=self.mixed)
+        self.paired = True
+        self.g_prev, self.g = g, self.g_prev
+        self.f_prev, self.f = f, self.f_prev
+        self.x = mixed
+        Wlam_image[:] = mixed[n:]
+        return mixed[:n]

@@ -28,9 +28,12 @@ gradient (W is linear: W(λ + t d) = Wλ + t Wd):
   inertia: the strain rates of the velocity space are stresses, and the
   viscous form is Σ_q ξ_q‖γ_q‖²), ΞW is a projection (WΞW = W) and the
   λ-step is one product: (W + σΞ⁻¹)⁻¹ = (Ξ − ΞWΞ/(1 + σ))/σ.  Checked at
-  set-up on one vector (two products).  Silo, FB < 1e-2, folded ADMM: 44 / 41 / 42
-  products on Meshes 1–3 and 52–54 on five meshes of 40000–43000 vertices,
-  where the Cadoux loop with APGD takes 169 / 220 / 494 and 236–1896
+  set-up on one vector (two products).  From y = −Ξg/σ the first λ-step
+  needs no product (Wt = (1 + σ)Wζ, and λ⁺ = ζ).  The state (ζ + y, Wλ⁺)
+  is Anderson-mixed (``-petgran_inner_admm_anderson``, memory 5; 0: none;
+  :class:`anderson.ADMMAnderson`).  Silo, FB < 1e-2, folded ADMM: 32 / 38
+  / 34 / 37 products on Meshes 1–4 (44 / 41 / 42 / 52 with neither of the
+  two), where the Cadoux loop with APGD takes 169 / 220 / 494 / 236
   (README).  Its folded fixed point wanders below about 5e-3, hence the
   hand-over to the Cadoux loop at a stall.  The residual and the
   outer test (at every iteration, unless ``-petgran_inner_outer_check 0``)
@@ -57,6 +60,7 @@ import numpy as np
 from petsc4py import PETSc
 
 from . import kernels, options
+from .anderson import ADMMAnderson
 from .errors import InputError
 
 METHODS = ("apgd", "spg", "pg", "admm")
@@ -68,6 +72,7 @@ BB_CLAMP = 1e6           # BB steps stay within [ξ0/BB_CLAMP, ξ0·BB_CLAMP]
 OUTER_CHECK = 5          # inner iterations between two evaluations of the outer test
 ADMM_PENALTY = 0.3
 ADMM_RELAXATION = 1.6
+ADMM_ANDERSON = 5            # admm: Anderson memory (0: plain ADMM)
 PROJECTION_DEFECT = 1e-6     # admm: largest ‖WΞWx − Wx‖ / ‖Wx‖ accepted
 FOLD_WINDOW, FOLD_GAIN = 30, 0.9
 Reason = PETSc.TAO.Reason
@@ -113,6 +118,10 @@ class ProjectedGradient:
                                             "ADMM penalty sigma, in the metric of the xi_q")
             self.alpha = options.get_real(prefix, "admm_relaxation", ADMM_RELAXATION,
                                           "ADMM over-relaxation alpha, in (0, 2)")
+            self.anderson = options.get_int(prefix, "admm_anderson", ADMM_ANDERSON,
+                                            "ADMM: Anderson memory on the state (zeta + y, W lambda+) (0: none)")
+            if self.anderson < 0:
+                raise InputError(f"-{prefix}admm_anderson must be >= 0, got {self.anderson}")
             if not (self.penalty > 0 and 0 < self.alpha < 2):
                 raise InputError(f"need -{prefix}admm_penalty > 0 and -{prefix}admm_relaxation in (0, 2), "
                                  f"got {self.penalty:g} and {self.alpha:g}")
@@ -289,6 +298,9 @@ class ProjectedGradient:
         y.scale(-1.0 / sigma)
         self.history, self.fold_best = [], (np.inf, 0)
         reason, exact = None, True
+        mixing = None
+        if self.anderson:
+            mixing = ADMMAnderson(self.anderson, xi, zeta.array + y.array, Wzeta.array, self.law.comm)
         for it in range(max_it + 1):
             residual = self.law.inner_residual(zeta, g)
             self.history.append((it, residual))
@@ -309,15 +321,24 @@ class ProjectedGradient:
                 break
             # λ⁺ = (t − ΞWt/(1 + σ))/σ with t = Ξr = σ(ζ − y) − Ξc, and Wλ⁺ = Wt/(1 + σ)
             t.array[:] = sigma * (zeta.array - y.array) - xi * c.array
-            self.W.mult(t, Wt)
+            if it == 0:                 # t = σζ + ΞWζ from the start's y, so Wt = (1 + σ)Wζ (WΞW = W)
+                Wt.array[:] = (1.0 + sigma) * Wzeta.array
+            else:
+                self.W.mult(t, Wt)
             lp[:] = (t.array - xi * Wt.array / (1.0 + sigma)) / sigma
             Wlp.array[:] = Wt.array / (1.0 + sigma)
             exact = False
             lp *= alpha                                   # λ̂ = αλ⁺ + (1 − α)ζ
             lp += (1.0 - alpha) * zeta.array
-            zeta.array[:] = lp + y.array
-            self.law.project(zeta)
-            y.array[:] += lp - zeta.array
+            if mixing is None:
+                zeta.array[:] = lp + y.array
+                self.law.project(zeta)
+                y.array[:] += lp - zeta.array
+            else:                                         # u⁺ = λ̂ + y, mixed; ζ = Π_K(u), y = u − ζ
+                u = mixing.update(lp + y.array, Wlp.array)
+                zeta.array[:] = u
+                self.law.project(zeta)
+                y.array[:] = u - zeta.array
             if self.fold:
                 self._linear_term(Wlp, c)
             g.waxpy(1.0, Wlp, c)

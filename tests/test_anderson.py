@@ -4,7 +4,7 @@ Tikhonov regularisation moves it continuously back to relaxation."""
 import numpy as np
 from mpi4py import MPI
 
-from petgran.anderson import Anderson
+from petgran.anderson import ADMMAnderson, Anderson
 
 RNG = np.random.default_rng(3)
 Q = np.linalg.qr(RNG.standard_normal((30, 30)))[0]
@@ -50,3 +50,31 @@ def test_regularisation_shrinks_the_extrapolation():
         return np.linalg.norm(mixing.update(s, M @ s + B) - relaxed)
     gaps = [gap(rho) for rho in (0.0, 1e-3, 1e-1, 10.0)]
     assert all(a > b for a, b in zip(gaps, gaps[1:])), gaps
+
+
+def iterate_admm(depth, steps=2000, tol=1e-10):
+    """ADMMAnderson on the same map, its state split in halves (u, Wλ) as
+    the ADMM's, in a diagonal metric: the iterates until ‖x − s*‖ < tol."""
+    rng = np.random.default_rng(4)                # the same start for every depth
+    xi = 0.5 + rng.random(15)
+    x = (S_STAR + 0.1 * rng.standard_normal((30, 1))).ravel()
+    mixing = ADMMAnderson(depth, xi, x[:15], x[15:], MPI.COMM_SELF) if depth else None
+    path = []
+    for _ in range(steps):
+        image = M @ x + B.ravel()
+        w_part = image[15:].copy()
+        x = np.concatenate([mixing.update(image[:15], w_part), w_part]) if mixing else image
+        path.append(x)
+        if np.linalg.norm(x - S_STAR.ravel()) < tol:
+            break
+    return path
+
+
+def test_admm_anderson_accelerates_the_plain_iteration():
+    """Type-II Anderson on a linear map is GMRES-like: far fewer steps than
+    x ← G(x) (memory 0: no mixing, as inner.py does), with the mixed
+    Wλ half written back in place."""
+    mixed, plain = iterate_admm(5), iterate_admm(0)       # 64 and 197 steps
+    assert np.linalg.norm(mixed[-1] - S_STAR.ravel()) < 1e-10
+    assert np.linalg.norm(plain[-1] - S_STAR.ravel()) < 1e-10
+    assert len(mixed) < len(plain) / 2

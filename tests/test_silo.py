@@ -154,6 +154,22 @@ def test_folded_admm_solves_mesh_1_in_one_inner_solve(petsc_options):
     assert cadoux.statistics["fold_history"] == []
 
 
+def test_anderson_mixing_saves_folded_admm_products(petsc_options):
+    """Anderson on the ADMM state (measured on Mesh 1: 33 products against
+    44 without), and its memory is checked."""
+    petsc_options.set("petgran_residual", "fischer_burmeister")
+    petsc_options.set("petgran_tol", 1e-2)
+    mixed = solve_creeping(silo()).statistics
+    petsc_options.set("petgran_inner_admm_anderson", 0)
+    plain = solve_creeping(silo()).statistics
+    assert mixed["fischer_burmeister_residual"] < 1e-2 and plain["fischer_burmeister_residual"] < 1e-2
+    assert mixed["fixed_point_iterations"] == plain["fixed_point_iterations"] == 1
+    assert mixed["delassus_products"] < 0.9 * plain["delassus_products"]
+    petsc_options.set("petgran_inner_admm_anderson", -1)
+    with pytest.raises(InputError, match="admm_anderson must be >= 0"):
+        solve_creeping(silo())
+
+
 def test_a_stalled_fold_hands_over_to_the_cadoux_loop(petsc_options):
     """FB < 2e-3 on Mesh 1: the folded fixed point stalls above it, and the
     Cadoux loop with APGD, started afresh, finishes."""
