@@ -135,7 +135,7 @@ def test_a_stall_near_the_tolerance_is_left_with_tighter_inner_solves(petsc_opti
 
 def test_folded_admm_solves_mesh_1_in_one_inner_solve(petsc_options):
     """At Table 2's tolerance the folded ADMM solve ends the whole solve
-    (measured: 44 products) where the Cadoux loop with APGD takes 169."""
+    (measured: 32 products) where the Cadoux loop with APGD takes 169."""
     petsc_options.set("petgran_residual", "fischer_burmeister")
     petsc_options.set("petgran_tol", 1e-2)
     folded = solve_creeping(silo())
@@ -155,8 +155,8 @@ def test_folded_admm_solves_mesh_1_in_one_inner_solve(petsc_options):
 
 
 def test_anderson_mixing_saves_folded_admm_products(petsc_options):
-    """Anderson on the ADMM state (measured on Mesh 1: 33 products against
-    44 without), and its memory is checked."""
+    """Anderson on the ADMM state (measured on Mesh 1: 32 products against
+    43 without), and its memory is checked."""
     petsc_options.set("petgran_residual", "fischer_burmeister")
     petsc_options.set("petgran_tol", 1e-2)
     mixed = solve_creeping(silo()).statistics
