@@ -95,9 +95,9 @@ class Layout:
         # arrays and duplicating is a copy (0.03 s), and the matrix then owns its memory
         # (a wrapper would outlive its arrays in a factor that is destroyed later)
         wrapper = PETSc.Mat().createAIJWithArrays(size=((nloc_r, n_r), (nloc_c, n_c)),
-                                                  csr=(indptr, indices, data),
-                                                  bsize=self.dim if rows == cols == "velocity" else None,
-                                                  comm=self.comm)
+                                                  csr=(indptr, indices, data), comm=self.comm)
+        if rows == cols == "velocity":
+            wrapper.setBlockSize(self.dim)     # (BoomerAMG's nodal coarsening; bsize= is ignored)
         mat = wrapper.duplicate(copy=True)
         wrapper.destroy()
         return mat
