@@ -29,9 +29,11 @@ gradient (W is linear: W(λ + t d) = Wλ + t Wd):
   viscous form is Σ_q ξ_q‖γ_q‖²), ΞW is a projection (WΞW = W) and the
   λ-step is one product: (W + σΞ⁻¹)⁻¹ = (Ξ − ΞWΞ/(1 + σ))/σ.  Checked at
   set-up on one vector (two products).  From y = −Ξg/σ the first λ-step
-  needs no product (Wt = (1 + σ)Wζ, and λ⁺ = ζ).  The state (ζ + y, Wλ⁺)
-  is Anderson-mixed (``-petgran_inner_admm_anderson``, memory 5; 0: none;
-  :class:`anderson.ADMMAnderson`).  Silo, FB < 1e-2, folded ADMM: 32 / 38
+  needs no product (Wt = (1 + σ)Wζ, and λ⁺ = ζ).  Folding, the state
+  (ζ + y, Wλ⁺) is Anderson-mixed (``-petgran_inner_admm_anderson``, memory
+  5; 0: none; :class:`anderson.ADMMAnderson`); in the Cadoux loop the
+  mixing cost more (silo FB < 1e-2, Meshes 3 / 4: 531 products / no
+  convergence against 357 / 2058).  Silo, FB < 1e-2, folded ADMM: 32 / 38
   / 34 / 37 products on Meshes 1–4 (44 / 41 / 42 / 52 with neither of the
   two), where the Cadoux loop with APGD takes 169 / 220 / 494 / 236
   (README).  Its folded fixed point wanders below about 5e-3, hence the
@@ -119,7 +121,7 @@ class ProjectedGradient:
             self.alpha = options.get_real(prefix, "admm_relaxation", ADMM_RELAXATION,
                                           "ADMM over-relaxation alpha, in (0, 2)")
             self.anderson = options.get_int(prefix, "admm_anderson", ADMM_ANDERSON,
-                                            "ADMM: Anderson memory on the state (zeta + y, W lambda+) (0: none)")
+                                            "folded ADMM: Anderson memory on the state (zeta + y, W lambda+) (0: none)")
             if self.anderson < 0:
                 raise InputError(f"-{prefix}admm_anderson must be >= 0, got {self.anderson}")
             if not (self.penalty > 0 and 0 < self.alpha < 2):
@@ -299,7 +301,7 @@ class ProjectedGradient:
         self.history, self.fold_best = [], (np.inf, 0)
         reason, exact = None, True
         mixing = None
-        if self.anderson:
+        if self.anderson and self.fold:   # in the Cadoux loop it cost more (README)
             mixing = ADMMAnderson(self.anderson, xi, zeta.array + y.array, Wzeta.array, self.law.comm)
         for it in range(max_it + 1):
             residual = self.law.inner_residual(zeta, g)
