@@ -287,11 +287,12 @@ def plot(args, rows, info):
     meshes_run = sorted({r["mesh"] for r in ok})[:2]
     fig, axes = plt.subplots(1, len(meshes_run), figsize=(6 * len(meshes_run), 4.5), squeeze=False)
     for ax, m in zip(axes[0], meshes_run):
+        ax.set_prop_cycle(color=plt.cm.tab20(np.linspace(0.0, 1.0, 20)))     # more solvers than tab10
         for r in (r for r in ok if r["mesh"] == m and r["tol"] == args.tol):
             # the fold's outer tests between the fixed point's own iterations
             curve = sorted([tuple(h[1:]) for h in r["history"]] + [tuple(h) for h in r.get("fold_history", [])])
-            ax.semilogy([t for t, _ in curve], [res for _, res in curve], marker=".", label=r["solver"])
-        ax.set(title=f"Mesh {m}", xlabel="wall time of the fixed point (s)",
+            ax.loglog([t for t, _ in curve], [res for _, res in curve], marker=".", label=r["solver"])
+        ax.set(title=f"Mesh {m}", xlabel="wall time of the fixed point (s, log)",
                ylabel="Fischer-Burmeister residual (max over points)")
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8)
