@@ -74,7 +74,7 @@ BB_CLAMP = 1e6           # BB steps stay within [ξ0/BB_CLAMP, ξ0·BB_CLAMP]
 OUTER_CHECK = 5          # inner iterations between two evaluations of the outer test
 ADMM_PENALTY = 0.3
 ADMM_RELAXATION = 1.6
-ADMM_ANDERSON = 5            # admm: Anderson memory (0: plain ADMM)
+ADMM_ANDERSON = 5            # folded admm: Anderson memory (0: plain ADMM)
 PROJECTION_DEFECT = 1e-6     # admm: largest ‖WΞWx − Wx‖ / ‖Wx‖ accepted
 FOLD_WINDOW, FOLD_GAIN = 30, 0.9
 Reason = PETSc.TAO.Reason
@@ -121,7 +121,8 @@ class ProjectedGradient:
             self.alpha = options.get_real(prefix, "admm_relaxation", ADMM_RELAXATION,
                                           "ADMM over-relaxation alpha, in (0, 2)")
             self.anderson = options.get_int(prefix, "admm_anderson", ADMM_ANDERSON,
-                                            "folded ADMM: Anderson memory on the state (zeta + y, W lambda+) (0: none)")
+                                            "folded ADMM: Anderson memory on the state "
+                                            "(zeta + y, W lambda+) (0: none)")
             if self.anderson < 0:
                 raise InputError(f"-{prefix}admm_anderson must be >= 0, got {self.anderson}")
             if not (self.penalty > 0 and 0 < self.alpha < 2):

@@ -619,3 +619,12 @@ def test_non_positive_steps_raise():
         rh.f_ds(x, x, 1.0, 0.0, xi=0.0)
     with pytest.raises(ValueError, match="xi_t"):
         rh.f_ac(x, x, 1.0, 0.0, xi_t=-1.0)
+
+
+@pytest.mark.parametrize("d", DIMS)
+def test_shift_kernel_is_the_de_saxce_change_of_variable(d):
+    """(μ‖γ_T‖; 0) = γ̂ − γ (eq. 17), on points of every regime."""
+    _, gamma, mu, _, _ = kernel_inputs(d, 15)
+    out = np.full_like(gamma, np.nan)
+    kernels.de_saxce_shift(gamma, mu, out)
+    np.testing.assert_allclose(out, rh.de_saxce(gamma, mu) - gamma, rtol=1e-14, atol=1e-14)
