@@ -222,7 +222,8 @@ def parallel_row(args, vertices, serial, ref):
                fb_residual=st["fischer_burmeister_residual"],
                velocity_error=velocity_error(velocity, ref, vertices_only=True),
                ratio_to_linear_solve=seconds / serial["linear_solve_seconds"],
-               solve_ratio_to_linear_solve=_nonsmooth_seconds(summary["timings"]) / serial["linear_solve_seconds"],
+               solve_ratio_to_linear_solve=(_nonsmooth_seconds(summary["timings"])
+                                            / serial["linear_solve_seconds"]),
                timings=summary["timings"],
                speedup=serial["seconds"] / seconds if serial.get("status") == "ok" else None,
                history=st["history"], fold_history=st["fold_history"])
