@@ -291,7 +291,8 @@ def plot(args, rows, info):
         ax.set_prop_cycle(color=plt.cm.tab20(np.linspace(0.0, 1.0, 20)))     # more solvers than tab10
         for r in (r for r in ok if r["mesh"] == m and r["tol"] == args.tol):
             # the fold's outer tests between the fixed point's own iterations
-            curve = sorted([tuple(h[1:]) for h in r["history"]] + [tuple(h) for h in r.get("fold_history", [])])
+            curve = sorted([tuple(h[1:]) for h in r["history"]]
+                           + [tuple(h) for h in r.get("fold_history", [])])
             ax.loglog([t for t, _ in curve], [res for _, res in curve], marker=".", label=r["solver"])
         ax.set(title=f"Mesh {m}", xlabel="wall time of the fixed point (s, log)",
                ylabel="Fischer-Burmeister residual (max over points)")
