@@ -7,7 +7,7 @@ DEBIAN_PACKAGES := python3-petsc4py python3-mpi4py python3-h5py python3-venv pyt
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 OUT ?= out
 
-.PHONY: setup test test-serial test-mpi case-poiseuille convergence bench-table2 bench-fig15 bench-robustness clean
+.PHONY: setup test test-serial test-mpi case-poiseuille convergence bench-table2 bench-fig15 bench-robustness bench-linear clean
 
 setup: $(VENV)/.installed
 
@@ -58,6 +58,11 @@ bench-table2 bench-fig15: setup
 bench-robustness: setup
 	$(PY) scripts/robustness.py --out bench
 	$(PY) scripts/robustness.py --out bench/cadoux --options="-petgran_inner_fold 0"
+
+# The velocity solvers (CHOLMOD, MUMPS, CG + BoomerAMG) under the default nonsmooth solve, every
+# Table 2 mesh, serial and mpiexec -n 2 (about 10 min)
+bench-linear: setup
+	$(PY) scripts/linear_solvers.py --out bench
 
 clean:
 	rm -rf $(OUT) .pytest_cache

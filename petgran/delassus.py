@@ -25,14 +25,14 @@ def velocity_solver(A):
     ksp.setOperators(A)
     ksp.setOptionsPrefix(PREFIX)
     # Default: a Cholesky factorisation made once and reused by every
-    # Delassus product (measured 7x faster than CG + BoomerAMG on the
-    # Poiseuille case, see README); CG + AMG is -petgran_A_ksp_type cg
-    # -petgran_A_pc_type hypre.
+    # Delassus product (CHOLMOD: 1.4-1.6x faster than MUMPS and 7-12x than
+    # CG + BoomerAMG on the silo meshes, bench/linear_solvers.md); CG + AMG
+    # is -petgran_A_ksp_type cg -petgran_A_pc_type hypre.
     ksp.setType(PETSc.KSP.Type.PREONLY)
     size = A.getComm().getSize()
     # On two ranks, CHOLMOD on every rank (PCREDUNDANT) beats MUMPS's distributed
-    # solves: silo Meshes 2/3/4 under mpiexec -n 2, 2.15/17.6/128 s against
-    # 3.24/19.6/150 s (README); more ranks are not measured: MUMPS.
+    # factorisation: silo Meshes 1-4 under mpiexec -n 2, set-up + solve 1.7/1.4/
+    # 1.2/1.05x faster (bench/linear_solvers.md); more ranks are not measured: MUMPS.
     if size == 2:
         ksp.getPC().setType(PETSc.PC.Type.REDUNDANT)
         # CHOLMOD only for the default inner Cholesky (it has no LU, as below)

@@ -1,0 +1,128 @@
+"""The velocity solvers behind the Delassus products, measured where they
+are used: the default nonsmooth solve of the creeping silo (FB < --tol) on
+each Table 2 mesh, once per linear solver, serial and under mpiexec -n 2.
+
+    python scripts/linear_solvers.py --out bench [--meshes 1 2 3 4] [--ranks 1 2] [--tol 1e-2]
+
+Every run is its own ``petgran run`` process (one after the other, same
+machine); its summary.json gives the set-up (PETSc copies of A and H, the
+factorisation or AMG set-up, the inner solver's set-up), the solve, the
+Delassus products and the KSP iterations.  Writes OUT/linear_solvers.md and
+OUT/linear_solvers.json.  A run that fails or passes --timeout is a row
+with its reason, not a number.
+"""
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+
+from table2 import MESHES  # importing table2 also sets up petgran and PETSc
+
+from petgran.output import machine
+
+CG_AMG = ["-petgran_A_ksp_type", "cg", "-petgran_A_pc_type", "hypre"]
+# name: (ranks, options)
+SOLVERS = {
+    "CHOLMOD (default)": (1, []),
+    "MUMPS Cholesky": (1, ["-petgran_A_pc_factor_mat_solver_type", "mumps"]),
+    "CG + BoomerAMG": (1, CG_AMG),
+    "CG + BoomerAMG, warm start": (1, CG_AMG + ["-petgran_A_ksp_initial_guess_nonzero", "1"]),
+    "CHOLMOD on each rank (default)": (2, []),
+    "MUMPS Cholesky, distributed": (2, ["-petgran_A_pc_type", "cholesky"]),
+    "CG + BoomerAMG, warm start, distributed": (
+        2, CG_AMG + ["-petgran_A_ksp_initial_guess_nonzero", "1"]),
+}
+DEFAULTS = {1: "CHOLMOD (default)", 2: "CHOLMOD on each rank (default)"}
+
+
+def command(ranks):
+    petgran = [sys.executable, "-m", "petgran.cli"]
+    return petgran if ranks == 1 else ["mpiexec", "-n", str(ranks), *petgran]
+
+
+def run(vertices, ranks, settings, tol, timeout):
+    """One solve in its own process: its summary.json, or the reason it has none."""
+    with tempfile.TemporaryDirectory() as out:
+        args = [*command(ranks), "run", "cases/silo_creeping.toml", "--set", f"mesh.vertices={vertices}",
+                "--out", out, "-petgran_tol", str(tol), "-petgran_residual", "fischer_burmeister", *settings]
+        env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
+        try:
+            done = subprocess.run(args, capture_output=True, text=True, timeout=timeout, env=env)
+        except subprocess.TimeoutExpired:
+            return None, f"over {timeout:g} s"
+        if done.returncode != 0:
+            lines = (done.stderr or done.stdout).strip().splitlines()
+            return None, lines[-1] if lines else f"exit {done.returncode}"
+        with open(os.path.join(out, "summary.json")) as handle:
+            return json.load(handle), None
+
+
+def row_of(number, name, ranks, summary, failure):
+    row = {"mesh": number, "solver": name, "ranks": ranks}
+    if summary is None:
+        return dict(row, status=failure)
+    timings, solver = summary["timings"], summary["solver"]
+    return dict(row, status="ok", vertices=summary["mesh"]["vertices"],
+                velocity_dofs=summary["mesh"]["velocity_dofs"], timings=timings,
+                products=solver["delassus_products"], ksp_iterations=solver["ksp_iterations"],
+                fb_residual=solver["fischer_burmeister_residual"])
+
+
+def write(out, tol, rows):
+    info = machine()
+    with open(os.path.join(out, "linear_solvers.json"), "w") as handle:
+        json.dump({"machine": info, "tol": tol, "rows": rows}, handle, indent=1)
+    lines = ["# Velocity solvers of the Delassus products: creeping silo, default nonsmooth solve", "",
+             f"Machine: {info['cpu']}, {info['cores']} cores; `scripts/linear_solvers.py` "
+             f"(`make bench-linear`).  FB < {tol:g}, the default solver otherwise.  Set-up: the PETSc "
+             "copies of A and H, the factorisation or the AMG set-up, the inner solver's set-up.  "
+             "Per product: the solve's seconds over its Delassus products (the two solves with A "
+             "outside them included).  Versus default: set-up + solve over the default's of the same "
+             "mesh and ranks.", "",
+             "| mesh | vertices | velocity dofs | ranks | linear solver | set-up (s) | solve (s) "
+             "| products | KSP iterations | per product (ms) | set-up + solve / default | FB residual |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        head = f"| {r['mesh']} | {r.get('vertices', '')} | {r.get('velocity_dofs', '')} | {r['ranks']} | {r['solver']} "
+        if r["status"] != "ok":
+            lines.append(head + f"| {r['status']} | | | | | | |")
+            continue
+        t = r["timings"]
+        default = next((d for d in rows if d["mesh"] == r["mesh"] and d["solver"] == DEFAULTS[r["ranks"]]
+                        and d["status"] == "ok"), None)
+        versus = ((t["setup"] + t["solve"]) / (default["timings"]["setup"] + default["timings"]["solve"])
+                  if default is not None else None)
+        lines.append(head + f"| {t['setup']:.3g} | {t['solve']:.3g} | {r['products']} | {r['ksp_iterations']} "
+                     f"| {1e3 * t['solve'] / r['products']:.3g} | "
+                     + (f"{versus:.1f}" if versus is not None else "") + f" | {r['fb_residual']:.1e} |")
+    with open(os.path.join(out, "linear_solvers.md"), "w") as handle:
+        handle.write("\n".join(lines) + "\n")
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default="bench")
+    parser.add_argument("--meshes", type=int, nargs="*", default=[1, 2, 3, 4], choices=range(1, 5))
+    parser.add_argument("--ranks", type=int, nargs="*", default=[1, 2], choices=(1, 2))
+    parser.add_argument("--tol", type=float, default=1e-2, help="FB tolerance (max over points)")
+    parser.add_argument("--timeout", type=float, default=900.0, help="seconds of one run before it is a failure")
+    args = parser.parse_args()
+    os.makedirs(args.out, exist_ok=True)
+    rows = []
+    for number in args.meshes:
+        for name, (ranks, settings) in SOLVERS.items():
+            if ranks not in args.ranks:
+                continue
+            summary, failure = run(MESHES[number - 1], ranks, settings, args.tol, args.timeout)
+            rows.append(row_of(number, name, ranks, summary, failure))
+            r = rows[-1]
+            print(f"mesh {number}, {name}: " + (r["status"] if r["status"] != "ok" else
+                  f"set-up {r['timings']['setup']:.3g} s, solve {r['timings']['solve']:.3g} s, "
+                  f"{r['products']} products"), flush=True)
+            write(args.out, args.tol, rows)
+
+
+if __name__ == "__main__":
+    main()
