@@ -56,7 +56,7 @@ bench-table2 bench-fig15: setup
 # Delassus products over families of nearby silo meshes, tolerances and inner factors (about 30 min
 # each): the default, and the Cadoux loop alone (the previous default)
 bench-robustness: setup
-	$(PY) scripts/robustness.py --out bench
+	$(PY) scripts/robustness.py --out bench --factors 0.1 0.2 0.3
 	$(PY) scripts/robustness.py --out bench/cadoux --options="-petgran_inner_fold 0"
 
 # The velocity solvers (CHOLMOD, MUMPS, CG + BoomerAMG) under the default nonsmooth solve, every

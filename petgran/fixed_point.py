@@ -48,6 +48,15 @@ PREFIX = "petgran_"
 # 27641 (0.4) and 28070 (0.5) products against 13855; Mesh 1 at FB < 1e-3,
 # 3383 (0.4) against 1657 (README, "How robust the default is").
 DEFAULT_INNER_FACTOR = 0.3
+# With the default fold the factor only acts in the Cadoux loop after a stalled
+# fold, that is below the fold's reach (FB about 5e-3), where smaller factors win.
+# Silo, Delassus products (bench/robustness.md: stagnation off), factor 0.1 / 0.15 /
+# 0.2 / 0.25 / 0.3 / 0.4 / 0.5: five meshes of 2500-3300 vertices at FB < 2e-3
+# 9687 / 10826 / 9932 / 9779 / 14199 / 27985 / 28414; with three of Mesh 3's size
+# at 5e-3 and the five at 5e-3, 18004 / 18780 / 16080 / 20629 / 22623 / 33884 /
+# 39151 (at 5e-3 alone no trend: the path is erratic).  Three meshes of Mesh 1's
+# size at 1e-3: 6133 (0.1), 5093 (0.2), 5056 (0.3).
+FOLDED_INNER_FACTOR = 0.2
 # μ = 0 everywhere (Bingham): the shift vanishes, there is no fixed point to
 # converge and the factor only spaces the restarts of one SOCQP solve, where
 # 0.1 wins: Poiseuille h = 1/32, Bi = 0.3/0.5/0.7/0.9, AC < 1e-6, products
@@ -203,11 +212,6 @@ def solve_dual(W, w, lam, law, tao, context):
     progress = Progress("fixed point")
     mixing = shift_mixing(law.comm)
     bingham = law.comm.allreduce(not law.mu.any(), op=MPI.LAND)
-    default_factor = BINGHAM_INNER_FACTOR if bingham else DEFAULT_INNER_FACTOR
-    inner_factor = options.get_real(PREFIX, "inner_factor", default_factor,
-                                    "inner tolerance = factor * max(tol, min(outer residual, 1))")
-    if not inner_factor > 0:
-        raise InputError(f"-petgran_inner_factor must be positive, got {inner_factor:g}")
     warm_start = options.get_choice(PREFIX, "warm_start", WARM_STARTS[0], WARM_STARTS,
                                     "start of each inner solve: secant prediction or the last lambda")
     predictor = SecantWarmStart(law) if warm_start == "secant" else None
@@ -216,6 +220,12 @@ def solve_dual(W, w, lam, law, tao, context):
     tao.setSolution(lam)
     tao.setFromOptions()
     tao.setUp()
+    default_factor = (BINGHAM_INNER_FACTOR if bingham else
+                      FOLDED_INNER_FACTOR if context.fold else DEFAULT_INNER_FACTOR)
+    inner_factor = options.get_real(PREFIX, "inner_factor", default_factor,
+                                    "inner tolerance = factor * max(tol, min(outer residual, 1))")
+    if not inner_factor > 0:
+        raise InputError(f"-petgran_inner_factor must be positive, got {inner_factor:g}")
 
     Wlam, gamma = lam.duplicate(), lam.duplicate()
     cold = lam.norm() == 0

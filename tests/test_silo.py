@@ -101,8 +101,8 @@ def test_outer_test_inside_the_inner_solve_ends_the_solve_earlier(petsc_options)
     """The outer check stops the whole solve once the outer test passes, so
     the iterates up to there are the ones without it: never more Delassus
     products, the same solution to tolerance, and fewer products in all.
-    Where it saves depends on the path (Mesh 1: 215/367/1044 products with
-    it against 249/398/1070 without), so three tolerances are summed."""
+    Where it saves depends on the path (Mesh 1: 331/503/741 products with
+    it against 348/511/873 without), so three tolerances are summed."""
     petsc_options.set("petgran_residual", "fischer_burmeister")
     products = {True: 0, False: 0}
     for tol in (5e-3, 3e-3, 2e-3):
@@ -180,6 +180,23 @@ def test_a_stalled_fold_hands_over_to_the_cadoux_loop(petsc_options):
     assert stats["inner_fold_reason"] == "DIVERGED_USER"
     assert FOLD_WINDOW < stats["inner_fold_iterations"] < stats["inner_iterations"]
     assert stats["fixed_point_iterations"] > 1 and stats["inner_method"] == "apgd"
+
+
+def test_the_loop_after_a_stalled_fold_defaults_to_the_inner_factor_0_2(petsc_options):
+    """Below the fold's reach the Cadoux loop runs at the factor 0.2
+    (fixed_point.FOLDED_INNER_FACTOR): the default takes the path of an
+    explicit 0.2, not that of 0.3 (Mesh 1, FB < 2e-3: 741 products against
+    1109)."""
+    petsc_options.set("petgran_residual", "fischer_burmeister")
+    petsc_options.set("petgran_tol", 2e-3)
+    products = {}
+    for factor in (None, 0.2, 0.3):
+        if factor is not None:
+            petsc_options.set("petgran_inner_factor", factor)
+        stats = solve_creeping(silo()).statistics
+        assert stats["fischer_burmeister_residual"] < 2e-3 and stats["inner_fold_reason"] == "DIVERGED_USER"
+        products[factor] = stats["delassus_products"]
+    assert products[None] == products[0.2] != products[0.3]
 
 
 def test_admm_needs_the_viscous_form_to_be_the_strain_rate_gram(petsc_options):
