@@ -53,14 +53,14 @@ bench-table2 bench-fig15: setup
 	$(if $(QUICK),,$(PY) scripts/table2.py --out bench --meshes 3 --solvers $(VARIANTS) "interior point (Clarabel)" \
 	  --ref-solver interior_point --ref-tol 2e-3 --ref-cache $(OUT)/references --sweep --default-tols 5e-3 --append)
 
-# Delassus products over families of nearby silo meshes, tolerances and inner factors (about 30 min
-# each): the default, and the Cadoux loop alone (the previous default)
+# Delassus products over families of nearby silo meshes, tolerances and inner factors: the default
+# (about 10 min), and the Cadoux loop alone (the previous default, about 30 min)
 bench-robustness: setup
 	$(PY) scripts/robustness.py --out bench --factors 0.1 0.2 0.3
 	$(PY) scripts/robustness.py --out bench/cadoux --options="-petgran_inner_fold 0"
 
 # The velocity solvers (CHOLMOD, MUMPS, CG + BoomerAMG) under the default nonsmooth solve, every
-# Table 2 mesh, serial and mpiexec -n 2 (about 10 min)
+# Table 2 mesh, serial and mpiexec -n 2 (about 6 min)
 bench-linear: setup
 	$(PY) scripts/linear_solvers.py --out bench
 

@@ -49,8 +49,11 @@ PREFIX = "petgran_"
 # 3383 (0.4) against 1657 (README, "How robust the default is").
 DEFAULT_INNER_FACTOR = 0.3
 # With the default fold the factor only acts in the Cadoux loop after a stalled
-# fold, that is below the fold's reach (FB about 5e-3), where smaller factors win.
-# Silo, Delassus products (bench/robustness.md: stagnation off), factor 0.1 / 0.15 /
+# fold, that is below the fold's reach (FB about 5e-3), where factors up to 0.25
+# avoid the blow-ups of 0.3-0.5 at 2e-3 (single meshes: 1520-3004 products against
+# up to 6500 for 0.3 and 14943 for 0.4).
+# Silo, Delassus products (stagnation off; bench/robustness.md for 0.1-0.3, the
+# others scratch runs of scripts/robustness.py), factor 0.1 / 0.15 /
 # 0.2 / 0.25 / 0.3 / 0.4 / 0.5: five meshes of 2500-3300 vertices at FB < 2e-3
 # 9687 / 10826 / 9932 / 9779 / 14199 / 27985 / 28414; with three of Mesh 3's size
 # at 5e-3 and the five at 5e-3, 18004 / 18780 / 16080 / 20629 / 22623 / 33884 /
