@@ -18,7 +18,7 @@ import subprocess
 import sys
 import tempfile
 
-from table2 import MESHES  # importing table2 also sets up petgran and PETSc
+from table2 import MESHES, mpiexec_env  # (importing table2 also initialises PETSc, unused here)
 
 from petgran.output import machine
 
@@ -47,9 +47,8 @@ def run(vertices, ranks, settings, tol, timeout):
     with tempfile.TemporaryDirectory() as out:
         args = [*command(ranks), "run", "cases/silo_creeping.toml", "--set", f"mesh.vertices={vertices}",
                 "--out", out, "-petgran_tol", str(tol), "-petgran_residual", "fischer_burmeister", *settings]
-        env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
         try:
-            done = subprocess.run(args, capture_output=True, text=True, timeout=timeout, env=env)
+            done = subprocess.run(args, capture_output=True, text=True, timeout=timeout, env=mpiexec_env())
         except subprocess.TimeoutExpired:
             return None, f"over {timeout:g} s"
         if done.returncode != 0:

@@ -196,11 +196,16 @@ def _format(error):
     return "" if error is None else f"{error:.1e}"
 
 
+def mpiexec_env():
+    """The environment of an mpiexec command (OpenMPI run as root)."""
+    return dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
+
+
 def parallel_row(args, vertices, serial, ref):
     """The default solver under mpiexec, through the command line."""
     import meshio
     out = tempfile.mkdtemp(prefix="petgran-table2-")
-    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
+    env = mpiexec_env()
     command = ["mpiexec", "-n", str(args.ranks), os.path.join(os.path.dirname(sys.executable), "petgran"),
                "run", "cases/silo_creeping.toml", "--set", f"mesh.vertices={vertices}", "--out", out,
                "-petgran_residual", "fischer_burmeister", "-petgran_tol", str(args.tol),
