@@ -22,7 +22,7 @@ $(VENV)/.debian:
 
 $(VENV)/.installed: $(VENV)/.debian pyproject.toml constraints.txt
 	$(PY) -m pip install -q -c constraints.txt -e '.[test,bench]'
-	$(PY) -c "import petgran.algebra, skfem, meshio, h5py; print('petgran set up with PETSc', petgran.algebra.petsc_version())"
+	$(PY) -c "import petgran.algebra, skfem, meshio, h5py; print('petgran set up with PETSc', petgran.linalg.layout.petsc_version())"
 	touch $@
 
 test: test-serial test-mpi

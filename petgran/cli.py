@@ -1,33 +1,47 @@
-"""Command line: ``petgran run CASE.toml [--set key=value …] [--out DIR] [PETSc options]``.
+"""Command line: ``petgran run CASE.toml [--set key=value …] [--out DIR] [PETSc options]``,
+``petgran options``, ``petgran --help``.
 
-Input errors end with one line on stderr and exit status 2; a solver that
-does not converge says why and exits with status 3; nothing is written
-unless the run succeeded.  An option the user set that nothing read (a
-misspelt name) is named at the end, with the closest petgran option.
+Every failure ends with one line on stderr, printed by rank 0 alone, and an
+exit status: 2 bad input (checked before any work, ``--out`` included), 3 a
+solver that did not converge (the line says why and which setting would
+help), 4 a PETSc error, 130 an interrupt (Ctrl-C; 143 for SIGTERM), with no
+traceback.  An option the user set that nothing read (a misspelt name) is
+named at the end, with the closest petgran option.
 """
 import os
-import shlex
+import signal
 import sys
 import time
 
 from .errors import ConvergenceError, InputError
 
 USAGE = """usage: petgran run CASE.toml [--set table.key=value ...] [--out DIR] [PETSc options]
+       petgran options      petgran's own PETSc options, their defaults and meaning
+       petgran --help       this text
 
   --set table.key=value   override a case value (TOML syntax), e.g. --set rheology.bi=0.3
-  --out DIR               output directory (default out/<case name>)
+  --out DIR               output directory (default out/<case name>); replaced as a whole
   PETSc options           any -option [value]; petgran's own start with -petgran_
-                          (-help lists them with PETSc's)
-exit status: 0 success, 2 bad input, 3 solver did not converge, 4 PETSc error"""
+                          (petgran options lists them; -help also sets up the case and lists
+                          PETSc's options of its solvers, without solving)
+exit status: 0 success, 2 bad input, 3 solver did not converge, 4 PETSc error, 130 interrupted"""
+
+# the rank of this process before PETSc is initialised (mpiexec's environment)
+_RANK_VARIABLES = ("OMPI_COMM_WORLD_RANK", "PMI_RANK", "PMIX_RANK")
+
+
+def _rank():
+    return next((int(os.environ[v]) for v in _RANK_VARIABLES if v in os.environ), 0)
+
+
+def _say(kind, message):
+    if _rank() == 0:
+        print(f"petgran: {kind}: {message}", file=sys.stderr, flush=True)
 
 
 def _parse(argv):
-    if not argv or argv[0] in ("-h", "--help") or argv[:2] == ["run", "--help"]:
-        return None
-    if argv[0] != "run":
-        raise InputError(f"unknown command {argv[0]!r} (the command is 'run')")
     case_path, sets, out, petsc_args = None, [], None, []
-    args = iter(argv[1:])
+    args = iter(argv)
     for arg in args:
         if arg in ("--set", "--out"):
             value = next(args, None)
@@ -52,66 +66,106 @@ def _parse(argv):
     return case_path, sets, out, petsc_args
 
 
-def _fail(kind, message, status):
-    print(f"petgran: {kind}: {message}", file=sys.stderr)
-    return status
+def _interrupted(signum, frame):
+    """Ctrl-C or SIGTERM: one line, the staging removed, no PETSc teardown
+    (an exception unwinding through PETSc's Python callbacks ends in a SEGV)."""
+    from .io import output
+    output.discard_staging()
+    _say("interrupted", f"{signal.Signals(signum).name}; nothing written")
+    os._exit(128 + signum)
 
 
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else list(argv)
+    if not argv or argv[0] in ("-h", "--help", "help") or argv[:2] == ["run", "--help"]:
+        print(USAGE)
+        return 0
+    if argv[0] == "options":
+        from . import options
+        print("\n".join(options.listing()))
+        print("the velocity solve takes any KSP/PC option under -petgran_A_, the inner solver any TAO option "
+              "under -petgran_inner_tao_")
+        return 0
     try:
-        parsed = _parse(argv)
-        if parsed is None:
-            print(USAGE)
-            return 0
-        case_path, sets, out, petsc_args = parsed
-        from . import case as cases
+        if argv[0] != "run":
+            raise InputError(f"unknown command {argv[0]!r} (commands: run, options; see petgran --help)")
+        case_path, sets, out, petsc_args = _parse(argv[1:])
+        from .io import case as cases, output
         case = cases.load(case_path, sets)
+        out = output.check_target(out or os.path.join("out", os.path.splitext(os.path.basename(case_path))[0]))
     except InputError as err:
-        return _fail("error", err, 2)
+        _say("error", err)
+        return 2
 
     import petsc4py
-    user_options = shlex.split(case["solver"]["options"]) + petsc_args
-    petsc4py.init([sys.argv[0]] + user_options)
+    user_options = cases.solver_options(case) + petsc_args
+    petsc4py.init([sys.argv[0], *user_options])
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, _interrupted)
     from petsc4py import PETSc
-    out = out or os.path.join("out", os.path.splitext(os.path.basename(case_path))[0])
-    status = _run(case, out)
+    status = _help(case) if PETSc.Options().hasName("help") else _run(case, out)
     note = _never_used(user_options)
-    if note and PETSc.COMM_WORLD.getRank() == 0:
-        print(f"petgran: warning: {note}", file=sys.stderr)
+    if note:
+        _say("warning", note)
     return status
+
+
+def _failure(run):
+    """The exit status of run(), with its failure told in one line."""
+    from petsc4py import PETSc
+    try:
+        return run()
+    except (InputError, ValueError) as err:
+        _say("error", err)
+        return 2
+    except ConvergenceError as err:
+        _say("not converged", err)
+        return 3
+    except PETSc.Error as err:
+        _say("PETSc error", _petsc_message(err))
+        return 4
 
 
 def _run(case, out):
     """Solve and write the case; the exit status."""
-    from petsc4py import PETSc
     from .run import run_case
-    try:
+
+    def run():
         start = time.perf_counter()
         summary = run_case(case, out)
-        if PETSc.COMM_WORLD.getRank() == 0:
-            stats = summary["solver"]
-            errors = summary.get("errors", {})
-            shown = ", ".join(f"{k} error {v:.3e}" for k, v in errors.items())
+        stats = summary["solver"]
+        shown = ", ".join(f"{k} error {v:.3e}" for k, v in summary.get("errors", {}).items())
+        if _rank() == 0:
             print(f"petgran: converged in {stats['fixed_point_iterations']} fixed-point iterations "
                   f"({stats['delassus_products']} Delassus products, "
                   f"{stats['stopping_residual_kind'].replace('_', '-')} residual "
-                  f"{stats['stopping_residual']:.2e}) in {time.perf_counter() - start:.2f} s"
-                  + (f"; {shown}" if shown else "") + f"; wrote {out}")
+                  f"{stats['stopping_residual']:.2e} < {stats['stopping_test']['tol']:.0e}) in "
+                  f"{time.perf_counter() - start:.2f} s" + (f"; {shown}" if shown else "") + f"; wrote {out}")
         return 0
-    except (InputError, ValueError) as err:
-        return _fail("error", err, 2)
-    except ConvergenceError as err:
-        return _fail("not converged", err, 3)
-    except PETSc.Error as err:
-        return _fail("PETSc error", _petsc_message(err), 4)
+    return _failure(run)
+
+
+def _help(case):
+    """-help: petgran's options, then the case set up (not solved) so that
+    PETSc lists the options of its solvers."""
+    from . import options
+    from .problems.creeping import CreepingProblem, discretise_case
+
+    def run():
+        if _rank() == 0:
+            print("petgran's options (petgran options lists them without a case):\n  "
+                  + "\n  ".join(options.listing()))
+        disc, system = discretise_case(case)
+        CreepingProblem(disc, system, case["rheology"]).destroy()
+        return 0
+    return _failure(run)
 
 
 def _never_used(words):
     """The warning about options nothing read, or '' if all were read."""
     from . import options
     names = [w.lstrip("-") for w in words if options.is_name(w)]
-    left = options.never_used(names)
+    left = [(name, close) for name, close in options.never_used(names) if name != "help"]
     if not left:
         return ""
     shown = ", ".join(f"-{name}" + (f" (did you mean -{close}?)" if close else "") for name, close in left)

@@ -1,14 +1,21 @@
-"""petgran's own PETSc options: read with a default, listed by ``-help``.
+"""petgran's own PETSc options, declared as data, read under their prefix.
 
-PETSc lists the options of its objects under -help; petsc4py offers no way
-to add ours to that listing, so each option read here prints its own line
-in PETSc's format when -help is given.  :func:`never_used` finds the
-options a user set that nothing read (a misspelt name), with the names
-read here as suggestions.
+Every option petgran reads is declared once, at the top of the module that
+reads it (:func:`declare`: name, type, default, one line of help); the
+declarations are what ``petgran options`` lists, without a case or a
+solve.  PETSc lists the options of its own objects under -help; petsc4py
+offers no way to add ours to that listing, so each option read here also
+prints its line in PETSc's format when -help is given.  Code defaults for
+PETSc's own objects (the velocity KSP, TAO) are merged under their prefix
+only while the object reads its options (:func:`inserted`, as Firedrake's
+solvers do), so the user's database is never written.  :func:`never_used`
+finds the options a user set that nothing read (a misspelt name), with the
+closest declared name as a suggestion.
 """
 import ctypes
 import difflib
 from contextlib import contextmanager
+from dataclasses import dataclass
 
 from petsc4py import PETSc
 
@@ -16,46 +23,93 @@ from .errors import InputError
 
 PREFIX = "petgran_"
 _listed = set()
-_read = set()       # every petgran option name read so far (for suggestions)
+REGISTRY = {}       # full name -> Option
 
 
-def _announce(full, default, text, choices=None):
-    _read.add(full)
-    if full in _listed or not PETSc.Options().hasName("help"):
-        return
-    _listed.add(full)
-    extra = f" (choose one of {', '.join(choices)})" if choices else ""
-    PETSc.Sys.Print(f"  -{full} <{default}>: {text}{extra} (petgran)")
+@dataclass(frozen=True)
+class Option:
+    prefix: str
+    name: str
+    kind: type          # float, int, bool or str
+    default: object
+    text: str
+    choices: tuple = None
+    shown_default: str = None     # where the default depends on the problem
+
+    @property
+    def full(self):
+        return self.prefix + self.name
+
+    def describe(self):
+        default = self.shown_default or _show(self.default)
+        extra = f" (one of {', '.join(self.choices)})" if self.choices else ""
+        return f"-{self.full} <{default}>: {self.text}{extra}"
 
 
-def get_real(prefix, name, default, text):
-    _announce(prefix + name, default, text)
-    return PETSc.Options(prefix).getReal(name, default)
+def _show(value):
+    if isinstance(value, bool):
+        return "1" if value else "0"
+    return f"{value:g}" if isinstance(value, float) else str(value)
 
 
-def get_int(prefix, name, default, text):
-    _announce(prefix + name, default, text)
-    return PETSc.Options(prefix).getInt(name, default)
+def declare(prefix, name, kind, default, text, choices=None, shown_default=None):
+    """Register an option; returns it (read it with :func:`read`)."""
+    option = Option(prefix, name, kind, default, text, tuple(choices) if choices else None, shown_default)
+    REGISTRY[option.full] = option
+    return option
 
 
-def get_bool(prefix, name, default, text):
-    _announce(prefix + name, default, text)
-    return PETSc.Options(prefix).getBool(name, default)
+_GETTERS = {float: "getReal", int: "getInt", bool: "getBool", str: "getString"}
 
 
-def get_choice(prefix, name, default, choices, text):
-    _announce(prefix + name, default, text, choices)
-    value = PETSc.Options(prefix).getString(name, default)
-    if value not in choices:
-        raise InputError(f"option -{prefix}{name} must be one of {', '.join(choices)}, got {value!r}")
+def read(option, default=None, prefix=None):
+    """The value of a declared option (``default`` overrides the declared one
+    where it depends on the problem; ``prefix`` where the object's prefix is
+    not the declared one)."""
+    prefix = option.prefix if prefix is None else prefix
+    default = option.default if default is None else default
+    full = prefix + option.name
+    if full not in _listed and PETSc.Options().hasName("help"):
+        _listed.add(full)
+        PETSc.Sys.Print(f"  {Option(prefix, option.name, option.kind, default, option.text, option.choices).describe()}"
+                        " (petgran)")
+    try:
+        value = getattr(PETSc.Options(prefix), _GETTERS[option.kind])(option.name, default)
+    except PETSc.Error:
+        raise InputError(f"option -{full} must be {_KIND_WORDS[option.kind]}, got "
+                         f"{PETSc.Options().getString(full)!r}") from None
+    if option.choices and value not in option.choices:
+        raise InputError(f"option -{full} must be one of {', '.join(option.choices)}, got {value!r}")
     return value
 
 
-def set_default(full_name, value):
-    """Put ``-full_name value`` in the options database unless the user did."""
-    options = PETSc.Options()
-    if not options.hasName(full_name):
-        options.setValue(full_name, value)
+_KIND_WORDS = {float: "a number", int: "an integer", bool: "a boolean (0 or 1)", str: "a word"}
+
+
+def listing():
+    """Every declared option, one line each, grouped by prefix (``petgran options``)."""
+    import importlib
+    for module in ("linalg.delassus", "solvers.cadoux", "solvers.inner.context", "solvers.interior_point",
+                   "problems.creeping"):
+        importlib.import_module(f"petgran.{module}")
+    return [REGISTRY[name].describe() for name in sorted(REGISTRY, key=lambda n: (REGISTRY[n].prefix, n))]
+
+
+@contextmanager
+def inserted(defaults):
+    """Code defaults ``{full name: value}`` put in the options database for a
+    block (an object's setFromOptions and setUp) unless the user set them,
+    then taken out again: the command line wins, and nothing is left behind."""
+    database = PETSc.Options()
+    present = database.getAll()                      # (hasName would mark the user's options used)
+    added = [name for name in defaults if name not in present]
+    for name in added:
+        database.setValue(name, defaults[name])
+    try:
+        yield
+    finally:
+        for name in added:
+            database.delValue(name)
 
 
 def is_name(word):
@@ -82,11 +136,11 @@ def never_used(names):
 
 
 def _closest(name):
-    """The petgran option read so far whose name is closest to name, or
-    None (names compared after their common prefix)."""
+    """The declared petgran option whose name is closest to name, or None
+    (names compared after their common prefix)."""
     def tail(full):
         return full[len(PREFIX):] if full.startswith(PREFIX) else full
-    by_tail = {tail(full): full for full in sorted(_read)}
+    by_tail = {tail(full): full for full in sorted(REGISTRY)}
     close = difflib.get_close_matches(tail(name), by_tail, n=1, cutoff=0.7)
     return by_tail[close[0]] if close else None
 
@@ -100,10 +154,7 @@ def reason_name(enum, value):
 
 
 class Snapshot:
-    """The whole options database as it is now; :meth:`restore` puts it back.
-    The whole of it: petgran writes its code defaults there
-    (:func:`set_default`), and a default left behind by one solve would be a
-    user's option to the next one in the same process."""
+    """The whole options database as it is now; :meth:`restore` puts it back."""
 
     def __init__(self):
         self._database = PETSc.Options()

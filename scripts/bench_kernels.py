@@ -11,8 +11,8 @@ import time
 import petgran  # noqa: F401  (first: one BLAS thread)
 import numpy as np
 
-from petgran import kernels, rheology
-from petgran.output import machine
+from petgran.rheology import drucker_prager as rheology, kernels
+from petgran.io.output import machine
 
 
 def median_ms(function, repeats=20):

@@ -169,12 +169,16 @@ def plot(path, results, abscissa, xlabel, title, with_orders):
 
 def main(argv=None):
     args, petsc_args = parse_args(sys.argv[1:] if argv is None else argv)
-    from petgran import case as cases
+    from petgran.io import case as cases
     base = cases.load(args.case)
 
     import petsc4py
     petsc4py.init([sys.argv[0]] + shlex.split(base["solver"]["options"]) + petsc_args)
-    from petgran import algebra, creeping, errors, output, reference
+    from petgran import errors
+from petgran.fem import reference
+from petgran.io import output
+from petgran.linalg import layout as algebra
+from petgran.problems import creeping
 
     levels = CELLS_ACROSS[:QUICK_LEVELS] if args.quick else CELLS_ACROSS
     os.makedirs(args.out, exist_ok=True)

@@ -20,7 +20,7 @@ import tempfile
 
 from table2 import MESHES, mpiexec_env  # (importing table2 also initialises PETSc, unused here)
 
-from petgran.output import machine
+from petgran.io.output import machine
 
 CG_AMG = ["-petgran_A_ksp_type", "cg", "-petgran_A_pc_type", "hypre"]
 # name: (ranks, options)

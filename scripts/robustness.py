@@ -20,9 +20,10 @@ import shlex
 
 from table2 import solve  # Table 2's timed solve; importing table2 also sets up petgran and PETSc
 
-from petgran import case as cases, options
+from petgran import options
+from petgran.io import case as cases
 from petgran.errors import ConvergenceError
-from petgran.output import machine
+from petgran.io.output import machine
 
 # family: (vertices requested, FB tolerances)
 FAMILIES = {

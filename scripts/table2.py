@@ -29,9 +29,12 @@ petsc4py.init(sys.argv[:1])
 
 import numpy as np  # noqa: E402
 
-from petgran import case as cases, creeping, discretisation as fem, options  # noqa: E402
+from petgran import options  # noqa: E402
+from petgran.fem import assembly as fem  # noqa: E402
+from petgran.io import case as cases  # noqa: E402
+from petgran.problems import creeping  # noqa: E402
 from petgran.errors import ConvergenceError  # noqa: E402
-from petgran.output import machine  # noqa: E402
+from petgran.io.output import machine  # noqa: E402
 
 MESHES = (670, 2703, 10403, 41509)
 PAPER = {"mosek": (71, 116, 564, 6281), "mosek_its": (100, 29, 23, 17),
@@ -68,8 +71,8 @@ def solve(case, settings):
 def linear_solve_time(case):
     """One solve A u = l with the default velocity KSP, set-up included;
     returns (seconds, discretisation)."""
-    from petgran.algebra import Layout
-    from petgran.delassus import velocity_solver
+    from petgran.linalg.layout import Layout
+    from petgran.linalg.delassus import velocity_solver
     disc, (A, H, l, k) = creeping.discretise_case(case)
     layout = Layout.build(disc.basis.doflocs[:, ::disc.dim].T, disc.point_coords, disc.stress_size)
     A_p, l_p = layout.matrix(A, "velocity", "velocity"), layout.vector(l, "velocity")

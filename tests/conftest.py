@@ -71,7 +71,7 @@ def out_dir(tmp_path):
 
 def poiseuille(*overrides, h=0.125):
     """The Poiseuille case at mesh size ``h`` with ``--set``-style overrides."""
-    from petgran import case
+    from petgran.io import case
     return case.load(POISEUILLE, [f"mesh.h={h}", *overrides])
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import scipy.sparse as sp
 from petsc4py import PETSc
 
-from petgran.algebra import Layout
+from petgran.linalg.layout import Layout
 
 RNG = np.random.default_rng(5)
 NODES, POINTS, DIM, STRESS = 40, 30, 2, 3

@@ -4,7 +4,7 @@ Tikhonov regularisation moves it continuously back to relaxation."""
 import numpy as np
 from mpi4py import MPI
 
-from petgran.anderson import ADMMAnderson, Anderson
+from petgran.solvers.anderson import ADMMAnderson, Anderson
 
 RNG = np.random.default_rng(3)
 Q = np.linalg.qr(RNG.standard_normal((30, 30)))[0]

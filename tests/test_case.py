@@ -3,8 +3,8 @@ with an InputError that names the bad value where it enters."""
 import numpy as np
 import pytest
 
-from petgran import case as cases
-from petgran import mesh as meshes
+from petgran.io import case as cases
+from petgran import meshes
 from petgran.errors import InputError
 
 

@@ -221,7 +221,7 @@ def test_fields_are_vertex_velocity_and_pressure(successful_run):
     assert pressure.shape == (n,)
     assert np.isfinite(velocity).all() and np.isfinite(pressure).all()
     # the velocity is the Poiseuille profile along x (Bi = 0.4, Re = 1)
-    from petgran.reference import poiseuille_velocity
+    from petgran.fem.reference import poiseuille_velocity
     exact = poiseuille_velocity(fields.points[:, 1], 1.0, 0.4)
     assert np.abs(velocity[:, 0] - exact).max() < 0.02 * exact.max()
     assert np.abs(velocity[:, 1]).max() < 1e-4 * exact.max()      # solver tolerance

@@ -11,10 +11,10 @@ from skfem import Basis, ElementTriP1, condense, solve
 from skfem.assembly import BilinearForm
 from skfem.helpers import ddot, div, dot, sym_grad
 
-from petgran import discretisation as fem
-from petgran import mesh as meshes
+from petgran.fem import assembly as fem
+from petgran import meshes
 from petgran.errors import InputError
-from petgran.rheology import chi_inv
+from petgran.rheology.drucker_prager import chi_inv
 
 PAIRS = sorted(fem.ELEMENT_PAIRS)
 CONTINUOUS = [name for name in PAIRS if not fem.ELEMENT_PAIRS[name].discontinuous]

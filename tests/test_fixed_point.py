@@ -3,8 +3,8 @@ import numpy as np
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from petgran.fixed_point import SecantWarmStart
-from petgran.law import Law
+from petgran.solvers.cadoux import SecantWarmStart
+from petgran.rheology.law import Law
 
 N_POINTS, SIZE, MU = 5, 3, 0.5
 

@@ -12,7 +12,7 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from conftest import OptionsGuard, poiseuille
-from petgran.creeping import solve_creeping
+from petgran.problems.creeping import solve_creeping
 
 WORLD = PETSc.COMM_WORLD
 pytestmark = [pytest.mark.mpi,
@@ -84,7 +84,7 @@ def test_parallel_silo_matches_serial(petsc_options):
     Fischer–Burmeister tolerance; their velocities differ by what that
     tolerance allows (the iterates differ with the point ordering)."""
     from conftest import CASES
-    from petgran import case as cases
+    from petgran.io import case as cases
     petsc_options.set("petgran_residual", "fischer_burmeister")
     petsc_options.set("petgran_tol", 1e-3)
     case = cases.load(CASES / "silo_creeping.toml", [])

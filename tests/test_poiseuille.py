@@ -11,8 +11,8 @@ from scipy import integrate
 from skfem import Functional
 
 from conftest import poiseuille
-from petgran import reference
-from petgran.creeping import solve_creeping
+from petgran.fem import reference
+from petgran.problems.creeping import solve_creeping
 from petgran.errors import ConvergenceError
 
 PAIRS = ["P1-P1", "P2-P1", "P2-P1d", "P3-P2d", "P4-P1d"]
@@ -92,8 +92,8 @@ def test_errors_of_the_exact_interpolant_are_small():
     """reference.errors measures what it says: the P2 interpolant of a
     profile whose yield surfaces are mesh lines is exact."""
     case = poiseuille("rheology.bi=0.5", h=0.125)
-    from petgran import discretisation as fem
-    from petgran import mesh as meshes
+    from petgran.fem import assembly as fem
+    from petgran import meshes
     disc = fem.discretise(meshes.build(case["mesh"]), "P2-P1d", re=1.0)
     u = np.zeros(disc.basis.N)
     u[0::2] = reference.poiseuille_velocity(disc.basis.doflocs[1, ::2], 1.0, 0.5)

@@ -8,8 +8,8 @@ non-solution pairs of every regime.
 import numpy as np
 import pytest
 
-from petgran import kernels
-from petgran import rheology as rh
+from petgran.rheology import kernels
+from petgran.rheology import drucker_prager as rh
 
 DIMS = [2, 3]
 N_POINTS = 2000

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from conftest import CASES, OptionsGuard
-from petgran import case as cases
-from petgran.creeping import solve_creeping
+from petgran.io import case as cases
+from petgran.problems.creeping import solve_creeping
 from petgran.errors import ConvergenceError, InputError
-from petgran.fixed_point import STALL_WINDOW
-from petgran.inner import FOLD_WINDOW
+from petgran.solvers.cadoux import STALL_WINDOW
+from petgran.solvers.inner import FOLD_WINDOW
 
 SILO = CASES / "silo_creeping.toml"
 FB_TOL = 1e-3

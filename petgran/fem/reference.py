@@ -9,7 +9,7 @@ import numpy as np
 from skfem import Functional
 from skfem.helpers import grad
 
-from .errors import InputError
+from ..errors import InputError
 
 
 def poiseuille_velocity(y, re, bi):

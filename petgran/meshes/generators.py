@@ -1,11 +1,13 @@
-"""Meshes of the scenes, generated from parameters, with named boundaries.
+"""Structured meshes of the scenes, generated from parameters, with named boundaries.
 
-Only scikit-fem and numpy are used here (discretisation layer).
+Only scikit-fem and numpy are used here (discretisation layer).  Each
+parameter is annotated with its type: the case file is checked against it
+(:mod:`petgran.meshes`).
 """
 import numpy as np
 from skfem import MeshTri
 
-from .errors import InputError
+from ..errors import InputError
 
 
 MAX_JITTER = 0.3   # keeps every triangle of the jittered grid positively oriented
@@ -18,7 +20,8 @@ def _divisions(length, h):
     return n
 
 
-def rectangle(x=(-1.0, 0.0), y=(-1.0, 1.0), h=0.0625, jitter=0.0, seed=0):
+def rectangle(x: tuple = (-1.0, 0.0), y: tuple = (-1.0, 1.0), h: float = 0.0625, jitter: float = 0.0,
+              seed: int = 0):
     """Triangulation of [x0, x1] x [y0, y1] with boundaries ``left``,
     ``right``, ``bottom`` and ``top``.
 
@@ -75,7 +78,8 @@ def _silo_mesh(width, height, outlet, extension, h):
     return box.remove_elements(np.nonzero((centroids[1] < 0) & (centroids[0] > outlet / 2))[0])
 
 
-def silo(width=8.0, height=8.0, outlet=2.0, extension=0.5, h=None, vertices=None):
+def silo(width: float = 8.0, height: float = 8.0, outlet: float = 2.0, extension: float = 0.5,
+         h: float = None, vertices: int = None):
     """Half-silo of Fig. 8: [0, width] x [0, height], an outlet of full width
     ``outlet`` at the bottom (x <= outlet/2 on the half-silo), extended below
     it by ``extension``.  Boundaries: ``axis`` (x = 0, symmetry), ``wall``
@@ -104,19 +108,3 @@ def silo(width=8.0, height=8.0, outlet=2.0, extension=0.5, h=None, vertices=None
         "top": lambda p: np.abs(p[1] - height) < tol,
         "outlet": lambda p: (np.abs(p[1] + extension) < tol) | ((np.abs(p[0] - half) < tol) & (p[1] < 0)),
     })
-
-
-GENERATORS = {"rectangle": rectangle, "silo": silo}
-
-
-def build(spec):
-    """Mesh from the ``[mesh]`` table of a case: ``kind`` plus the generator's
-    parameters."""
-    spec = dict(spec)
-    kind = spec.pop("kind", None)
-    if kind not in GENERATORS:
-        raise InputError(f"unknown mesh kind {kind!r}; known kinds: {', '.join(sorted(GENERATORS))}")
-    try:
-        return GENERATORS[kind](**spec)
-    except TypeError as err:
-        raise InputError(f"mesh kind {kind!r}: {err}") from None

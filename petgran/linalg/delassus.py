@@ -9,58 +9,58 @@ CHOLMOD, PCREDUNDANT; MUMPS on more ranks), any KSP/PC from the command line
 """
 from petsc4py import PETSc
 
-from . import options
-from .errors import ConvergenceError
+from .. import options
+from ..errors import ConvergenceError
 
 PREFIX = "petgran_A_"
 DEFAULT_RTOL = 1e-10
-# CHOLMOD orders A itself (AMD or METIS, whichever fills less), so PETSc's own
-# ordering is wasted: 0.35 s on the silo Mesh 4 for the same factor (README)
+# CHOLMOD orders A itself (AMD or METIS, whichever fills less): PETSc's own
+# ordering would be wasted work (bench/README.md)
 NATURAL = "natural"
 
 
+# BoomerAMG for vector P2 (strong threshold, HMIS, ext+i, nodal): half the CG
+# iterations of hypre's defaults (bench/README.md)
+BOOMERAMG = {"pc_hypre_boomeramg_strong_threshold": "0.5", "pc_hypre_boomeramg_coarsen_type": "HMIS",
+             "pc_hypre_boomeramg_interp_type": "ext+i", "pc_hypre_boomeramg_nodal_coarsen": "1"}
+# Two ranks: CHOLMOD on every rank (PCREDUNDANT) beats MUMPS's distributed
+# factorisation on the silo (bench/linear_solvers.md); more ranks: MUMPS
+REDUNDANT_CHOLMOD = {"redundant_pc_type": "cholesky", "redundant_pc_factor_mat_solver_type": "cholmod",
+                     "redundant_pc_factor_mat_ordering_type": NATURAL}
+
+
 def velocity_solver(A):
-    """KSP for A u = f, configured from code defaults then the command line."""
+    """KSP for A u = f: a Cholesky factorisation made once and reused by every
+    Delassus product (CHOLMOD serial, bench/linear_solvers.md), any KSP/PC
+    from the command line; the code defaults are merged under the prefix
+    only while the KSP reads its options."""
     ksp = PETSc.KSP().create(comm=A.getComm())
     ksp.setOperators(A)
     ksp.setOptionsPrefix(PREFIX)
-    # Default: a Cholesky factorisation made once and reused by every
-    # Delassus product (CHOLMOD: 1.4-1.6x faster than MUMPS and 7-12x than
-    # CG + BoomerAMG on the silo meshes, bench/linear_solvers.md); CG + AMG
-    # is -petgran_A_ksp_type cg -petgran_A_pc_type hypre.
     ksp.setType(PETSc.KSP.Type.PREONLY)
     size = A.getComm().getSize()
-    # On two ranks, CHOLMOD on every rank (PCREDUNDANT) beats MUMPS's distributed
-    # factorisation: silo Meshes 1-4 under mpiexec -n 2, set-up + solve 1.7/1.4/
-    # 1.2/1.05x faster (bench/linear_solvers.md); more ranks are not measured: MUMPS.
+    defaults = {PREFIX + name: value for name, value in BOOMERAMG.items()}
     if size == 2:
         ksp.getPC().setType(PETSc.PC.Type.REDUNDANT)
-        # CHOLMOD only for the default inner Cholesky (it has no LU, as below)
+        # CHOLMOD only for the default inner Cholesky (it has no LU)
         if PETSc.Options().getString(PREFIX + "redundant_pc_type", "cholesky") == "cholesky":
-            options.set_default(PREFIX + "redundant_pc_type", "cholesky")
-            options.set_default(PREFIX + "redundant_pc_factor_mat_solver_type", "cholmod")
-            options.set_default(PREFIX + "redundant_pc_factor_mat_ordering_type", NATURAL)
+            defaults.update({PREFIX + name: value for name, value in REDUNDANT_CHOLMOD.items()})
     else:
         ksp.getPC().setType(PETSc.PC.Type.CHOLESKY)
     ksp.setTolerances(rtol=DEFAULT_RTOL)
-    # BoomerAMG settings measured on vector P2 (DESIGN.md: half the iterations)
-    for name, value in (("pc_hypre_boomeramg_strong_threshold", "0.5"),
-                        ("pc_hypre_boomeramg_coarsen_type", "HMIS"),
-                        ("pc_hypre_boomeramg_interp_type", "ext+i"),
-                        ("pc_hypre_boomeramg_nodal_coarsen", "1")):
-        options.set_default(PREFIX + name, value)
-    ksp.setFromOptions()
-    # the factorisation package unless the command line names one: CHOLMOD
-    # (sequential, Cholesky only) serial, MUMPS on distributed matrices
-    pc = ksp.getPC()
-    if not PETSc.Options().hasName(PREFIX + "pc_factor_mat_solver_type"):
-        if size > 1 and pc.getType() in (PETSc.PC.Type.CHOLESKY, PETSc.PC.Type.LU):
-            pc.setFactorSolverType("mumps")
-        elif pc.getType() == PETSc.PC.Type.CHOLESKY:
-            pc.setFactorSolverType("cholmod")
-            if not PETSc.Options().hasName(PREFIX + "pc_factor_mat_ordering_type"):
-                pc.setFactorOrdering(NATURAL)
-    ksp.setUp()
+    with options.inserted(defaults):
+        ksp.setFromOptions()
+        # the factorisation package unless the command line names one: CHOLMOD
+        # (sequential, Cholesky only) serial, MUMPS on distributed matrices
+        pc = ksp.getPC()
+        if not PETSc.Options().hasName(PREFIX + "pc_factor_mat_solver_type"):
+            if size > 1 and pc.getType() in (PETSc.PC.Type.CHOLESKY, PETSc.PC.Type.LU):
+                pc.setFactorSolverType("mumps")
+            elif pc.getType() == PETSc.PC.Type.CHOLESKY:
+                pc.setFactorSolverType("cholmod")
+                if not PETSc.Options().hasName(PREFIX + "pc_factor_mat_ordering_type"):
+                    pc.setFactorOrdering(NATURAL)
+        ksp.setUp()                  # the factorisation (PCREDUNDANT reads its inner options here)
     return ksp
 
 

@@ -1,21 +1,14 @@
 """Compiled kernels of the inner loop's hot spots: the frictional law
 (Bi = 0), the De Saxcé shift, the f_AC residual (any Bi) and the fused
-vector updates of an APGD step; and, for :mod:`algebra`, the renumbering
-of a sparse matrix.
+vector updates of an APGD step.
 
-Each pointwise kernel is the closed form of :mod:`rheology` written as one loop over
-the points of an (n, s) array, s = 3 or 6, fused with the max-norm
-reduction where the caller only needs the maximum, so that no (n, s)
-temporary is made.  numpy spends most of its time on the short last axis:
-with as many points as silo Mesh 4 (246 774), median of 20 calls, numpy
-(rheology) against these kernels (``scripts/bench_kernels.py``, AMD EPYC,
-beside another job): projection 24.9 → 2.8 ms, inner residual 29.9 → 3.7,
-Fischer-Burmeister residual 70.9 → 7.2, Alart-Curnier residual 22.1 → 2.0.
+Each pointwise kernel is the closed form of :mod:`.drucker_prager` written
+as one loop over the points of an (n, s) array, s = 3 or 6, fused with the
+max-norm reduction where the caller only needs the maximum, so that no
+(n, s) temporary is made: numpy spends most of its time on the short last
+axis (8-11x slower on silo Mesh 4, bench/README.md, ``scripts/bench_kernels.py``).
 Compiled by numba on first use (about 1.5 s) and cached on disk
-(``cache=True``); tests/test_rheology.py checks them against rheology.
-The fused APGD updates do in one pass each what five PETSc calls (the
-extrapolation) and three (around the projection) did (silo
-Mesh 4: 62.3 → 61.0 s, the same iterates).
+(``cache=True``); tests/test_rheology.py checks them against drucker_prager.
 """
 import numpy as np
 from numba import njit
@@ -174,40 +167,15 @@ def projected_step(step, base, gradient, metric, mu, x, d):
             d[i, k] = x[i, k] - base[i, k]
 
 
-# -- the renumbering of a sparse matrix (algebra.py)
-
-
-@njit(cache=True)
-def permute_csr(indptr, indices, data, rows, new_column, out_indptr, out_indices, out_data):
-    """Rows ``rows`` (new → old) of a CSR matrix with column c renamed
-    new_column[c], each row sorted by insertion (rows are short): PETSc's
-    CSR input wants sorted rows, and scipy's fancy indexing and sort took
-    0.3 s per matrix on silo Mesh 4."""
-    pos = 0
-    out_indptr[0] = 0
-    for r in range(rows.shape[0]):
-        start = pos
-        for k in range(indptr[rows[r]], indptr[rows[r] + 1]):
-            column, value, j = new_column[indices[k]], data[k], pos
-            while j > start and out_indices[j - 1] > column:
-                out_indices[j], out_data[j] = out_indices[j - 1], out_data[j - 1]
-                j -= 1
-            out_indices[j], out_data[j] = column, value
-            pos += 1
-        out_indptr[r + 1] = pos
-
 
 def compile_all():
     """Compile every kernel (or read it from the cache) on one-point arrays,
-    so that the timings of a solve do not include it (creeping.py)."""
+    so that the timings of a solve do not include it."""
     one, row = np.ones((1, 3)), np.ones(1)
     project_friction_cone(one.copy(), row)
     inner_residual(one, one, row, row)
     fischer_burmeister(one, one, row, row)
     alart_curnier(one, one, row, row, row)
     de_saxce_shift(one, row, np.empty((1, 3)))
-    index = np.zeros(1, dtype=np.int32)
-    permute_csr(np.array([0, 1], dtype=np.int32), index, row, index, index,
-                np.empty(2, dtype=np.int32), np.empty(1, dtype=np.int32), np.empty(1))
     extrapolate(0.5, *(np.ones(3) for _ in range(8)))
     projected_step(0.5, one, one, one, row, np.empty((1, 3)), np.empty((1, 3)))

@@ -5,19 +5,21 @@ A case has the tables ``[mesh]`` (``kind`` + generator parameters),
 ``bulk``), ``[forcing]`` (``gravity``), ``[boundary.NAME]`` (``ux``, ``uy``:
 Dirichlet components; ``traction``, ``pressure``: surface forces; a mesh
 boundary not listed is traction-free), ``[reference]`` (``kind``: a closed
-form to measure errors against) and ``[solver]`` (``options``: raw PETSc
-options, overridden by the command line).  ``--set table.key=value``
+form to measure errors against) and ``[solver]`` (``tol``, ``residual``,
+``max_it``: the stopping test, and ``options``: raw PETSc options; the
+command line overrides both).  ``--set table.key=value``
 overrides a value (TOML syntax for the value).
 """
 import copy
-import inspect
 import math
+import shlex
 import tomllib
 
-from . import mesh as meshes
-from .discretisation import ELEMENT_PAIRS
-from .errors import InputError
-from .reference import REFERENCES
+from .. import meshes
+from ..fem.elements import ELEMENT_PAIRS, velocity_components
+from ..errors import InputError
+from ..fem.reference import REFERENCES
+from ..rheology.law import RESIDUALS
 
 SCHEMA = {
     "title": None,
@@ -27,9 +29,11 @@ SCHEMA = {
     "forcing": {"gravity"},
     "boundary": None,        # one table per boundary name
     "reference": {"kind"},
-    "solver": {"options"},
+    "solver": {"options", "tol", "residual", "max_it"},
 }
-BOUNDARY_KEYS = {"ux", "uy", "traction", "pressure"}
+# [solver] keys that are defaults of petgran options (the command line wins)
+SOLVER_OPTIONS = {"tol": "petgran_tol", "residual": "petgran_residual", "max_it": "petgran_max_it"}
+BOUNDARY_KEYS = {*velocity_components(3), "traction", "pressure"}
 DEFAULTS = {
     "discretisation": {"element": "P2-P1d"},
     "rheology": {"mu": 0.0, "bi": 0.0, "re": 1.0, "bulk": 1.0},
@@ -46,9 +50,7 @@ def _check_keys(table, allowed, where):
 
 
 def _mesh_keys(kind):
-    if kind not in meshes.GENERATORS:
-        raise InputError(f"unknown mesh kind {kind!r}; known kinds: {', '.join(sorted(meshes.GENERATORS))}")
-    return {"kind"} | set(inspect.signature(meshes.GENERATORS[kind]).parameters)
+    return {"kind"} | set(meshes.parameters(kind))
 
 
 def _number(table, key, where):
@@ -72,7 +74,11 @@ def validate(case):
     for table in ("mesh", "boundary"):
         if not isinstance(full[table], dict):
             raise InputError(f"{table} must be a table, got {full[table]!r}")
-    _check_keys(full["mesh"], _mesh_keys(full["mesh"].get("kind")), "mesh.")
+    kind = full["mesh"].get("kind")
+    _check_keys(full["mesh"], _mesh_keys(kind), "mesh.")
+    for key, value in full["mesh"].items():
+        if key != "kind":
+            full["mesh"][key] = meshes.check_value(kind, key, value)
     for table in ("discretisation", "rheology", "forcing", "reference", "solver"):
         if table in full:
             if not isinstance(full[table], dict):
@@ -93,10 +99,10 @@ def validate(case):
     if rheo["bulk"] < 0:
         raise InputError(f"bulk parameter rheology.bulk must be non-negative, got {rheo['bulk']}")
     gravity = full["forcing"]["gravity"]
-    if (not isinstance(gravity, list) or len(gravity) != 2
+    if (not isinstance(gravity, list) or len(gravity) not in (2, 3)
             or not all(isinstance(g, (int, float)) and not isinstance(g, bool) and math.isfinite(g)
                        for g in gravity)):
-        raise InputError(f"forcing.gravity must be a list of 2 finite numbers, got {gravity!r}")
+        raise InputError(f"forcing.gravity must be a list of 2 (or, in 3D, 3) finite numbers, got {gravity!r}")
     if "reference" in full:
         kind = full["reference"].get("kind")
         if kind not in REFERENCES:
@@ -105,12 +111,33 @@ def validate(case):
         if not isinstance(bc, dict):
             raise InputError(f"boundary.{name} must be a table")
         _check_keys(bc, BOUNDARY_KEYS, f"boundary.{name}.")
-        for key in ("ux", "uy", "pressure"):
+        for key in (*velocity_components(3), "pressure"):
             if key in bc:
                 bc[key] = _number(bc, key, f"boundary.{name}.")
-    if not isinstance(full["solver"]["options"], str):
+    solver = full["solver"]
+    if not isinstance(solver["options"], str):
         raise InputError("solver.options must be a string of PETSc options")
+    if "tol" in solver:
+        solver["tol"] = _number(solver, "tol", "solver.")
+        if not solver["tol"] > 0:
+            raise InputError(f"solver.tol must be positive, got {solver['tol']}")
+    if "residual" in solver and solver["residual"] not in RESIDUALS:
+        raise InputError(f"solver.residual must be one of {', '.join(RESIDUALS)}, got {solver['residual']!r}")
+    if "max_it" in solver and (isinstance(solver["max_it"], bool) or not isinstance(solver["max_it"], int)
+                               or solver["max_it"] < 0):
+        raise InputError(f"solver.max_it must be a non-negative integer, got {solver['max_it']!r}")
     return full
+
+
+def solver_options(case):
+    """The PETSc option words of the case's [solver] table: its stopping-test
+    keys first, then its raw options (the command line comes after both)."""
+    solver = case["solver"]
+    words = []
+    for key, name in SOLVER_OPTIONS.items():
+        if key in solver:
+            words += [f"-{name}", str(solver[key])]
+    return words + shlex.split(solver["options"])
 
 
 def _parse_value(text):

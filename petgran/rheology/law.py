@@ -14,7 +14,10 @@ residual below is in the stress units of the problem.
 import numpy as np
 from mpi4py import MPI
 
-from . import kernels, rheology
+from . import drucker_prager as rheology
+from . import kernels
+
+RESIDUALS = ("fischer_burmeister", "alart_curnier")   # the stopping residuals (max over points)
 
 
 class Law:

@@ -8,13 +8,42 @@ a contiguous slab, and each rank inserts only the rows it owns.
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from petsc4py import PETSc
 
-from . import kernels
+from ..errors import InputError
 
 
 def petsc_version():
     return ".".join(map(str, PETSc.Sys.getVersion()))
+
+
+@njit(cache=True)
+def _permute_csr(indptr, indices, data, rows, new_column, out_indptr, out_indices, out_data):
+    """Rows ``rows`` (new → old) of a CSR matrix with column c renamed
+    new_column[c], each row sorted by insertion (rows are short): PETSc's
+    CSR input wants sorted rows (scipy's fancy indexing and sort are 6x
+    slower, bench/README.md)."""
+    pos = 0
+    out_indptr[0] = 0
+    for r in range(rows.shape[0]):
+        start = pos
+        for k in range(indptr[rows[r]], indptr[rows[r] + 1]):
+            column, value, j = new_column[indices[k]], data[k], pos
+            while j > start and out_indices[j - 1] > column:
+                out_indices[j], out_data[j] = out_indices[j - 1], out_data[j - 1]
+                j -= 1
+            out_indices[j], out_data[j] = column, value
+            pos += 1
+        out_indptr[r + 1] = pos
+
+
+def compile_kernels():
+    """Compile the renumbering (or read it from numba's cache) on a 1x1 matrix,
+    outside the timings of a run."""
+    index, row = np.zeros(1, dtype=np.int32), np.ones(1)
+    _permute_csr(np.array([0, 1], dtype=np.int32), index, row, index, index,
+                 np.empty(2, dtype=np.int32), np.empty(1, dtype=np.int32), np.empty(1))
 
 
 def _slab_order(coords):
@@ -82,15 +111,17 @@ class Layout:
         (nloc_c, n_c), _ = self._sizes(cols)
         csr = csr.tocsr()
         csr.sum_duplicates()
+        if csr.nnz > np.iinfo(PETSc.IntType).max:      # the row pointer would wrap silently
+            raise InputError(f"a matrix of {csr.nnz} nonzeros needs PETSc built with 64-bit indices")
         owned = self._order(rows)[r0:r1].astype(PETSc.IntType)
         new_column = np.empty(n_c, dtype=PETSc.IntType)
         new_column[self._order(cols)] = np.arange(n_c)
         indptr = np.zeros(len(owned) + 1, dtype=PETSc.IntType)
         np.cumsum(np.diff(csr.indptr)[owned], out=indptr[1:])
         indices, data = np.empty(indptr[-1], dtype=PETSc.IntType), np.empty(indptr[-1])
-        kernels.permute_csr(csr.indptr.astype(PETSc.IntType, copy=False),
-                            csr.indices.astype(PETSc.IntType, copy=False),
-                            csr.data, owned, new_column, indptr, indices, data)
+        _permute_csr(csr.indptr.astype(PETSc.IntType, copy=False),
+                     csr.indices.astype(PETSc.IntType, copy=False),
+                     csr.data, owned, new_column, indptr, indices, data)
         # PETSc's CSR insertion goes row by row (0.14 s for A on silo Mesh 4); wrapping the
         # arrays and duplicating is a copy (0.03 s), and the matrix then owns its memory
         # (a wrapper would outlive its arrays in a factor that is destroyed later)

@@ -16,10 +16,14 @@ import clarabel
 import numpy as np
 import scipy.sparse as sp
 
-from . import options
-from .errors import ConvergenceError, InputError
+from .. import options
+from ..errors import ConvergenceError, InputError
+from .cadoux import Progress, StoppingTest, shift_mixing
 
 PREFIX = "petgran_ip_"
+VERBOSE = options.declare(PREFIX, "verbose", bool, False, "print Clarabel's iterations")
+TOL_GAP = options.declare(PREFIX, "tol_gap", float, 1e-8, "Clarabel relative and absolute gap and "
+                          "feasibility tolerance")
 
 
 def _primal_socp(A, H, l, k, shift, mu, bi, s):
@@ -72,14 +76,12 @@ def _stress(z, n_q, s, mu, bi):
 def solve_primal(A, H, l, k, law, mu, bi):
     """Alg. 3: s ← μ‖γ_T‖, u ← argmin of (39)/(42) at s, until the
     stopping residual (-petgran_residual) of (λ, γ) is below -petgran_tol."""
-    from .fixed_point import Progress, shift_mixing
     if np.ndim(mu) or np.ndim(bi):
         raise InputError("the interior-point baseline needs a uniform mu and bi")
-    progress = Progress("interior-point fixed point")
-    mixing = shift_mixing(law.comm)
+    progress = Progress("interior-point fixed point", StoppingTest(law.fb_defined))
+    mixing = shift_mixing(law.comm)()
     kind = progress.stats.residual_kind
-    verbose = options.get_bool(PREFIX, "verbose", False, "print Clarabel's iterations")
-    gap = options.get_real(PREFIX, "tol_gap", 1e-8, "Clarabel relative and absolute gap and feasibility tolerance")
+    verbose, gap = options.read(VERBOSE), options.read(TOL_GAP)
     settings = clarabel.DefaultSettings()
     settings.verbose = verbose
     settings.tol_gap_rel = settings.tol_gap_abs = gap

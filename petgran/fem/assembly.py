@@ -1,0 +1,158 @@
+"""Assembly of the creeping problem (35) with scikit-fem (§4.3).
+
+Produces, as scipy sparse matrices and numpy arrays in scikit-fem's numbering:
+
+- ``A``  viscous form a(u, v) of Prop. 1 (plus M/Δt for inertia, §5.2),
+  velocity dofs interleaved by node (block size d);
+- ``H``  the constraint operator of (35) (:mod:`.constraints`);
+- ``l``  gravity and boundary tractions (eq. 23), and the Dirichlet data.
+"""
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from skfem import Basis, ElementVector, FacetBasis, LinearForm
+from skfem.helpers import div, sym_grad
+
+from ..errors import InputError
+from ..rheology import drucker_prager as rheology
+from .constraints import constraint_operator
+from .elements import VELOCITY_COMPONENTS, ElementPair, element_pair, lagrange, velocity_components
+
+@dataclass
+class Discretisation:
+    """Everything the algebra layer needs, in scikit-fem numbering."""
+    mesh: object
+    pair: ElementPair
+    basis: Basis               # velocity basis
+    A: sp.csr_matrix           # (n_u, n_u), Dirichlet rows/columns not yet eliminated
+    H: sp.csr_matrix           # (s n_Q, n_u)
+    l: np.ndarray              # (n_u,)
+    dirichlet_dofs: np.ndarray
+    dirichlet_values: np.ndarray
+    point_coords: np.ndarray   # (n_Q, d) constraint points
+    point_weights: np.ndarray  # (n_Q,) w_q: γ_q = 2 w_q χ⁻¹(D(u)(x_q))
+    point_elements: np.ndarray | None  # (n_Q,) element of each point (discontinuous) or None
+
+    @property
+    def dim(self):
+        return self.mesh.dim()
+
+    @property
+    def stress_size(self):
+        return rheology.stress_size(self.dim)
+
+    @property
+    def n_points(self):
+        return len(self.point_weights)
+
+
+def _element_gram(basis, terms):
+    """The matrix of Σ_k c_k ∫ f_k(φ_j) · f_k(φ_i), as CSR; ``terms`` are pairs
+    (f_k, c_k) with f_k a field of a basis function (value, divergence,
+    symmetric gradient).  Each f_k is evaluated once per local basis function
+    and each pair i ≤ j contracted once: on the silo Mesh 4 this takes half
+    the time of scikit-fem's BilinearForm, which evaluates the whole form for
+    each of the 144 pairs of P2 vector functions (1.2 s against 2.2 s).
+    """
+    terms = [(f, c) for f, c in terms if c != 0.0]
+    shape = basis.dx.shape                                   # (n_el, n_qp)
+    parts = [[np.reshape(f(field[0]), (-1, *shape)) for f, _ in terms] for field in basis.basis]
+    fields = [np.concatenate(p) for p in parts]              # (components, n_el, n_qp) each
+    weights = np.concatenate([np.full(len(p), c) for p, (_, c) in zip(parts[0], terms)])
+    weights = weights[:, None, None] * basis.dx
+    n = len(fields)
+    local = np.empty((shape[0], n, n))
+    for i in range(n):
+        weighted = weights * fields[i]
+        for j in range(i, n):
+            local[:, i, j] = local[:, j, i] = np.einsum("ceq,ceq->e", weighted, fields[j])
+    dofs = basis.element_dofs.T                              # (n_el, n)
+    rows = np.broadcast_to(dofs[:, :, None], local.shape)
+    cols = np.broadcast_to(dofs[:, None, :], local.shape)
+    return sp.coo_matrix((local.ravel(), (rows.ravel(), cols.ravel())), shape=(basis.N, basis.N)).tocsr()
+
+
+def discretise(mesh, element, re, bulk=1.0, gravity=(0.0, -1.0), boundaries=None,
+               inverse_dt=0.0):
+    """Assemble the creeping problem (35) on ``mesh``.
+
+    Parameters
+    ----------
+    element : str
+        Element pair name, one of ``ELEMENT_PAIRS``.
+    re, bulk : float
+        Reynolds number (viscous factor 2/Re) and bulk parameter b (Prop. 1).
+    gravity : sequence of float
+        The body force e_g (dimensionless, eq. 23).
+    boundaries : dict
+        name -> {"ux": value, "uy": value, "traction": [tx, ty], "pressure": p}
+        (the velocity keys of :func:`.elements.velocity_components`).
+        A velocity component given is Dirichlet; the others are natural.
+    inverse_dt : float
+        1/Δt of the characteristics scheme (§5.2); adds M/Δt to A.
+    """
+    pair = element_pair(element)
+    if not re > 0:
+        raise InputError(f"Reynolds number must be positive, got {re}")
+    if bulk < 0:
+        raise InputError(f"bulk parameter b must be non-negative, got {bulk}")
+    d = mesh.dim()
+    basis = Basis(mesh, ElementVector(lagrange(d, pair.velocity_order)), intorder=2 * pair.velocity_order)
+    viscous_factor, divergence_factor = 2.0 / re, (bulk - 1.0) / d
+    g = np.asarray(gravity, dtype=float)
+    if g.shape != (d,):
+        raise InputError(f"gravity needs {d} components on a {d}D mesh, got {list(gravity)}")
+
+    @LinearForm
+    def body_force(v, w):
+        return sum(g[i] * v[i] for i in range(d))
+
+    # a(u, v) = 2/Re ∫ D⁰(u):D⁰(v) + (b/d) div u div v  (Prop. 1), plus M/Δt (§5.2)
+    A = _element_gram(basis, [(sym_grad, viscous_factor), (div, viscous_factor * divergence_factor),
+                              (np.asarray, inverse_dt)])  # np.asarray: the value
+    l = body_force.assemble(basis)
+
+    dirichlet_dofs, dirichlet_values = [], []
+    for name, bc in (boundaries or {}).items():
+        if name not in (mesh.boundaries or {}):
+            known = ", ".join(sorted(mesh.boundaries or {})) or "none"
+            raise InputError(f"boundary {name!r} of the case is not on the mesh (mesh boundaries: {known})")
+        extra = sorted(set(bc) & set(VELOCITY_COMPONENTS[d:]))
+        if extra:
+            raise InputError(f"boundary.{name}.{extra[0]}: a {d}D mesh has no such velocity component")
+        dofs = basis.get_dofs(name)
+        for component, key in enumerate(velocity_components(d)):
+            if key in bc:
+                idx = dofs.all(f"u^{component + 1}")
+                dirichlet_dofs.append(idx)
+                dirichlet_values.append(np.full(len(idx), float(bc[key])))
+        if "traction" in bc or "pressure" in bc:
+            l = l + _boundary_force(mesh, basis, name, bc, 2 * pair.velocity_order)
+    if dirichlet_dofs:
+        dofs = np.concatenate(dirichlet_dofs)
+        values = np.concatenate(dirichlet_values)
+        dofs, first = np.unique(dofs, return_index=True)
+        values = values[first]
+    else:
+        dofs, values = np.zeros(0, dtype=np.int64), np.zeros(0)
+
+    H, coords, weights, elements = constraint_operator(mesh, pair)
+    return Discretisation(mesh=mesh, pair=pair, basis=basis, A=A, H=H, l=l,
+                          dirichlet_dofs=dofs, dirichlet_values=values,
+                          point_coords=coords, point_weights=weights,
+                          point_elements=elements)
+
+
+def _boundary_force(mesh, basis, name, bc, intorder):
+    """∫_{B_N} t·v with t = traction − p_ext n  (the −σ_ext n of eq. 21/23)."""
+    d = mesh.dim()
+    fbasis = FacetBasis(mesh, basis.elem, facets=mesh.boundaries[name], intorder=intorder)
+    t = np.asarray(bc.get("traction", np.zeros(d)), dtype=float)
+    p = float(bc.get("pressure", 0.0))
+
+    @LinearForm
+    def surface_force(v, w):
+        return sum((t[i] - p * w.n[i]) * v[i] for i in range(d))
+
+    return surface_force.assemble(fbasis)

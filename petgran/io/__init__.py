@@ -1,0 +1,1 @@
+"""Input and output: the case file (TOML → validated case) and the output contract."""

@@ -1,0 +1,149 @@
+"""The output contract: DIR/fields.xdmf + fields.h5 and DIR/summary.json.
+
+A result set appears as a whole or not at all: it is written into a staging
+directory beside DIR and swapped in by renames once complete, replacing what
+DIR held (a directory petgran wrote before; anything else there is refused
+before any work, :func:`check_target`).  A failed run replaces DIR with a
+summary saying so and no fields, so an older converged result never stays
+under the name the user asked for.  Staging directories left by a killed
+run (their process gone) are removed by the next run into the same parent.
+"""
+import json
+import os
+import platform
+import shutil
+import socket
+import tempfile
+
+import meshio
+import numpy as np
+
+from .. import __version__
+from ..errors import InputError
+from ..fem.elements import cell_type
+
+FIELDS = ("fields.xdmf", "fields.h5")
+SUMMARY = "summary.json"
+_STAGING = ".petgran-staging-"          # + host-pid-random
+_staging_now = []                       # staging directories of this process (for an interrupt)
+
+
+def machine():
+    """Where a timing was measured."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as info:
+            cpu = next(line.split(":", 1)[1].strip() for line in info if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    return {"node": platform.node(), "cpu": cpu, "cores": os.cpu_count()}
+
+
+def _jsonable(value):
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    return value
+
+
+def _is_result(directory):
+    """Whether directory holds a petgran result set (or nothing at all)."""
+    entries = set(os.listdir(directory))
+    if not entries:
+        return True
+    try:
+        with open(os.path.join(directory, SUMMARY)) as handle:
+            return "petgran" in json.load(handle) and entries <= set(FIELDS) | {SUMMARY}
+    except (OSError, ValueError):
+        return False
+
+
+def _remove_stale_staging(parent):
+    """Staging directories of this host whose process is gone."""
+    prefix = f"{_STAGING}{socket.gethostname()}-"
+    for name in os.listdir(parent):
+        if not name.startswith(prefix):
+            continue
+        pid = name[len(prefix):].split("-", 1)[0]
+        try:
+            os.kill(int(pid), 0)
+        except ProcessLookupError:
+            shutil.rmtree(os.path.join(parent, name), ignore_errors=True)
+        except (ValueError, PermissionError):
+            pass
+
+
+def check_target(directory):
+    """Before any work: DIR can be written and holds nothing but an older
+    petgran result (InputError otherwise); stale staging is cleaned."""
+    directory = os.path.abspath(directory)
+    if os.path.exists(directory) and not os.path.isdir(directory):
+        raise InputError(f"--out {directory}: exists and is not a directory")
+    if os.path.isdir(directory) and not _is_result(directory):
+        raise InputError(f"--out {directory}: holds files petgran did not write; choose another directory")
+    parent = os.path.dirname(directory)
+    try:
+        os.makedirs(parent, exist_ok=True)
+        os.rmdir(tempfile.mkdtemp(prefix=".petgran-check-", dir=parent))
+    except OSError as err:
+        raise InputError(f"--out {directory}: cannot write there ({err.strerror})") from None
+    _remove_stale_staging(parent)
+    return directory
+
+
+def _staging(directory):
+    path = tempfile.mkdtemp(prefix=f"{_STAGING}{socket.gethostname()}-{os.getpid()}-",
+                            dir=os.path.dirname(directory))
+    _staging_now.append(path)
+    return path
+
+
+def _swap_in(staging, directory):
+    """Replace directory by the complete staging directory (two renames)."""
+    old = None
+    if os.path.exists(directory):
+        old = staging + "-old"
+        os.rename(directory, old)
+    os.rename(staging, directory)
+    if old:
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def _write_summary(staging, summary):
+    with open(os.path.join(staging, SUMMARY), "w") as handle:
+        json.dump(_jsonable({"petgran": __version__, **summary}), handle, indent=2)
+
+
+def write(directory, mesh, point_data, cell_data, summary):
+    """The fields (vertex and cell data) and the summary, as a whole, into directory."""
+    directory = os.path.abspath(directory)
+    staging = _staging(directory)
+    try:
+        cells = [(cell_type(mesh.dim()), mesh.t.T.astype(np.int64))]
+        meshio.Mesh(mesh.p.T, cells, point_data=point_data,
+                    cell_data={name: [values] for name, values in cell_data.items()}
+                    ).write(os.path.join(staging, FIELDS[0]))
+        _write_summary(staging, summary)
+        _swap_in(staging, directory)
+    finally:
+        discard_staging()
+
+
+def write_failure(directory, summary):
+    """A failed run: directory holds only its summary (no fields)."""
+    directory = os.path.abspath(directory)
+    staging = _staging(directory)
+    try:
+        _write_summary(staging, summary)
+        _swap_in(staging, directory)
+    finally:
+        discard_staging()
+
+
+def discard_staging():
+    """Remove this process's staging directories (after a write, or on an interrupt)."""
+    while _staging_now:
+        shutil.rmtree(_staging_now.pop(), ignore_errors=True)

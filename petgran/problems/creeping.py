@@ -1,0 +1,195 @@
+"""The creeping problem (§4): one set-up, many solves.
+
+:class:`CreepingProblem` takes the assembled system (A, H, l, k) of a
+discretisation and sets up once what every solve shares: the layout of the
+unknowns over the ranks, the PETSc copies of A and H, the velocity solver
+(its factorisation), the Delassus operator W = H A⁻¹ Hᵀ, the law at the
+owned constraint points and the inner solver.  :meth:`CreepingProblem.solve`
+then solves the dual problem (36) for a load l, a lift k and a starting λ,
+and recovers the velocity u = A⁻¹(Hᵀλ + l) (35a).  The time stepper calls it
+once per step with a new l; :func:`solve_creeping` is the one-solve driver
+of a case.
+"""
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from petsc4py import PETSc
+
+from .. import meshes, options
+from ..errors import InputError
+from ..fem import assembly, dirichlet
+from ..linalg.delassus import delassus_operator, solve, velocity_solver
+from ..linalg.layout import Layout, compile_kernels
+from ..rheology import kernels
+from ..rheology.law import Law
+from ..solvers.cadoux import CadouxSolver, FOLD_HISTORY_COLUMNS, HISTORY_COLUMNS, StoppingTest
+from ..solvers.inner import inner_solver
+from ..solvers.interior_point import solve_primal
+
+SOLVERS = ("projected_gradient", "interior_point")
+SOLVER = options.declare("petgran_", "solver", str, SOLVERS[0], "creeping-flow solver: the dual Cadoux fixed "
+                         "point with the TAO inner solver, or the primal SOCP (Alg. 3) with Clarabel", SOLVERS)
+
+
+@dataclass
+class CreepingSolution:
+    disc: assembly.Discretisation
+    velocity: np.ndarray      # dof vector, scikit-fem numbering (every rank)
+    stress: np.ndarray        # (n_Q, s) λ at the constraint points
+    strain: np.ndarray        # (n_Q, s) γ (weighted strain rate)
+    statistics: dict
+    timings: dict
+
+
+def stress_scale(rheology):
+    """η_r = 2/Re, the viscous stress of a unit strain rate (rheology.law)."""
+    return 2.0 / rheology["re"]
+
+
+def discretise_case(case):
+    """The mesh and discretisation of ``case`` and its system (A, H, l, k)
+    with the Dirichlet values eliminated."""
+    rheo = case["rheology"]
+    disc = assembly.discretise(meshes.build(case["mesh"]), case["discretisation"]["element"], re=rheo["re"],
+                               bulk=rheo["bulk"], gravity=case["forcing"]["gravity"],
+                               boundaries=case["boundary"])
+    return disc, dirichlet.eliminate_dirichlet(disc)
+
+
+def _labelled(rows, columns):
+    """History rows as labelled columns: {column: [values]}."""
+    return {name: [row[i] for row in rows] for i, name in enumerate(columns)}
+
+
+class CreepingProblem:
+    """The solver of ``-petgran_solver`` set up once on the system (A, H, l, k)
+    of ``disc`` (Dirichlet values eliminated); :meth:`solve` many times."""
+
+    def __init__(self, disc, system, rheology, comm=None):
+        self.comm = comm or PETSc.COMM_WORLD
+        self.disc, self.system = disc, system
+        start = time.perf_counter()
+        self.kind = options.read(SOLVER)
+        A, H, _, _ = system
+        scale = stress_scale(rheology)
+        if self.kind == "interior_point":
+            if self.comm.getSize() > 1:
+                raise InputError("the interior-point baseline (Clarabel) runs on one rank only")
+            self.law = Law(rheology["mu"], rheology["bi"], disc.point_weights, scale, PETSc.COMM_SELF)
+            self.rheology = rheology
+            self.setup_products = 0
+        else:
+            d = disc.dim
+            self.layout = Layout.build(disc.basis.doflocs[:, ::d].T, disc.point_coords, disc.stress_size,
+                                       self.comm)
+            self.A = self.layout.matrix(A, "velocity", "velocity")
+            self.H = self.layout.matrix(H, "stress", "velocity")
+            self.ksp = velocity_solver(self.A)
+            self.W, self.delassus = delassus_operator(self.H, self.ksp)
+            self.law = Law(rheology["mu"], rheology["bi"], self.layout.local_points(disc.point_weights),
+                           scale, self.comm)
+            self.tao, self.inner = inner_solver(self.W, self.law, self.comm, fold=False)
+            self.cadoux = CadouxSolver(self.W, self.law, self.tao, self.inner,
+                                       self.layout.vector(np.zeros(H.shape[0]), "stress"))
+            self.setup_products = self.delassus.products
+        self.setup_seconds = time.perf_counter() - start
+
+    @property
+    def stopping_test(self):
+        return self.cadoux.test if self.kind != "interior_point" else StoppingTest(self.law.fb_defined)
+
+    def solve(self, l=None, k=None, lam0=None):
+        """Solve for the load l and lift k (replicated arrays in scikit-fem
+        numbering; the system's own by default) from λ0 ((n_Q, s) or flat;
+        zero by default).  Returns (velocity, λ, γ, statistics); the
+        statistics count this solve's Delassus products and velocity solves."""
+        _, _, l_sys, k_sys = self.system
+        l = l_sys if l is None else l
+        k = k_sys if k is None else k
+        if self.kind == "interior_point":
+            return self._interior_point(l, k)
+        layout = self.layout
+        start = time.perf_counter()
+        products, ksp_before = self.delassus.products, self.delassus.ksp_iterations
+        l_p, k_p = layout.vector(l, "velocity"), layout.vector(k, "stress")
+        u = self.A.createVecs()[0]
+        ksp_its = solve(self.ksp, l_p, u)            # w = H A⁻¹ l + k  (36)
+        w = k_p.duplicate()
+        self.H.mult(u, w)
+        w.axpy(1.0, k_p)
+        lam = layout.vector(np.zeros(len(k)) if lam0 is None else np.ravel(lam0), "stress")
+        try:
+            stats, gamma = self.cadoux.solve(w, lam)
+            rhs = l_p.duplicate()
+            self.H.multTranspose(lam, rhs)
+            rhs.axpy(1.0, l_p)
+            ksp_its += solve(self.ksp, rhs, u)      # u = A⁻¹(Hᵀλ + l)  (35a)
+            s = self.disc.stress_size
+            velocity = layout.gather(u, "velocity")
+            stress = layout.gather(lam, "stress").reshape(-1, s)
+            strain = layout.gather(gamma, "stress").reshape(-1, s)
+            statistics = self._statistics(stats, lam, gamma)
+            rhs.destroy(), gamma.destroy()
+        finally:
+            for vec in (l_p, k_p, u, w, lam):
+                vec.destroy()
+        inner, ksp = self.inner, self.ksp
+        statistics.update(solver="projected_gradient", inner_method=inner.method,
+                          inner_fold_method=inner.fold_method if inner.fold_iterations is not None else None,
+                          inner_fold_iterations=inner.fold_iterations, inner_fold_reason=inner.fold_reason,
+                          delassus_products=self.delassus.products - products,
+                          ksp_iterations=ksp_its + self.delassus.ksp_iterations - ksp_before,
+                          ksp_type=ksp.getType(), pc_type=ksp.getPC().getType(), ranks=self.comm.getSize(),
+                          seconds=time.perf_counter() - start)
+        return velocity, stress, strain, statistics
+
+    def _interior_point(self, l, k):
+        A, H, _, _ = self.system
+        start = time.perf_counter()
+        rheo = self.rheology
+        stats, u, lam, gamma = solve_primal(A, H, l, k, self.law, rheo["mu"], rheo["bi"])
+        statistics = self._statistics(stats, lam.ravel(), gamma)
+        statistics.update(solver="interior_point", interior_point_iterations=stats.inner_iterations,
+                          delassus_products=0, ranks=1, seconds=time.perf_counter() - start)
+        return u, lam, gamma.reshape(lam.shape), statistics
+
+    def _statistics(self, stats, lam, gamma):
+        law = self.law
+        return {
+            "converged": stats.converged,
+            "stopping_test": self.stopping_test.describe(),
+            "fixed_point_iterations": stats.iterations,
+            "inner_iterations": stats.inner_iterations,
+            "stopping_residual": stats.residual,
+            "stopping_residual_kind": stats.residual_kind,
+            "alart_curnier_residual": law.alart_curnier(lam, gamma),
+            "de_saxce_residual": law.de_saxce(lam, gamma),
+            "fischer_burmeister_residual": law.fischer_burmeister(lam, gamma),
+            "history": _labelled(stats.history, HISTORY_COLUMNS),
+            "fold_history": _labelled(stats.fold_history, FOLD_HISTORY_COLUMNS),
+        }
+
+    def destroy(self):
+        if self.kind != "interior_point":
+            for obj in (self.tao, self.W, self.ksp, self.A, self.H):
+                obj.destroy()
+
+
+def solve_creeping(case, comm=None):
+    """Discretise ``case``, set up its problem and solve it once; the
+    statistics count the set-up's Delassus products too."""
+    kernels.compile_all()       # outside the timings (numba's cache)
+    compile_kernels()
+    start = time.perf_counter()
+    disc, system = discretise_case(case)
+    timings = {"assembly": time.perf_counter() - start}
+    problem = CreepingProblem(disc, system, case["rheology"], comm)
+    try:
+        velocity, stress, strain, statistics = problem.solve()
+    finally:
+        problem.destroy()
+    timings.update(setup=problem.setup_seconds, solve=statistics.pop("seconds"))
+    statistics["delassus_products"] += problem.setup_products
+    return CreepingSolution(disc=disc, velocity=velocity, stress=stress, strain=strain,
+                            statistics=statistics, timings=timings)
