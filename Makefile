@@ -3,7 +3,9 @@ SHELL := /bin/bash
 VENV  := .venv
 PY    := $(VENV)/bin/python
 MPIEXEC := OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 OMPI_MCA_rmaps_base_oversubscribe=1 mpiexec
-DEBIAN_PACKAGES := python3-petsc4py python3-mpi4py python3-h5py python3-venv python3-matplotlib petsc-dev
+# libglu1-mesa ... libxft2: what gmsh's PyPI wheel loads, even headless (graded silo meshes)
+DEBIAN_PACKAGES := python3-petsc4py python3-mpi4py python3-h5py python3-venv python3-matplotlib petsc-dev \
+                   libglu1-mesa libgl1 libxcursor1 libxinerama1 libxft2
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 OUT ?= out
 
@@ -21,8 +23,8 @@ $(VENV)/.debian:
 	touch $@
 
 $(VENV)/.installed: $(VENV)/.debian pyproject.toml constraints.txt
-	$(PY) -m pip install -q -c constraints.txt -e '.[test,bench]'
-	$(PY) -c "import petgran.algebra, skfem, meshio, h5py; print('petgran set up with PETSc', petgran.linalg.layout.petsc_version())"
+	$(PY) -m pip install -q -c constraints.txt -e '.[test,bench,mesh]'
+	$(PY) -c "import petgran.linalg.layout, skfem, meshio, h5py, gmsh; print('petgran set up with PETSc', petgran.linalg.layout.petsc_version())"
 	touch $@
 
 test: test-serial test-mpi

@@ -2,9 +2,9 @@
 import os
 
 # One BLAS thread per process unless the user says otherwise: OpenBLAS
-# threads spinning between numpy calls slowed every CHOLMOD solve 1.5x on
-# the 2-core machine (silo Mesh 2: 10.0 s -> 6.6 s), and MPI runs already
-# use one rank per core.  Must be set before numpy is first imported.
+# threads spinning between numpy calls slow every CHOLMOD solve
+# (bench/README.md), and MPI runs already use one rank per core.  Must be
+# set before numpy is first imported.
 for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
     os.environ.setdefault(_name, "1")
 

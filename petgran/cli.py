@@ -86,6 +86,8 @@ def main(argv=None):
         print("the velocity solve takes any KSP/PC option under -petgran_A_, the inner solver any TAO option "
               "under -petgran_inner_tao_")
         return 0
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, _interrupted)
     try:
         if argv[0] != "run":
             raise InputError(f"unknown command {argv[0]!r} (commands: run, options; see petgran --help)")
@@ -100,11 +102,11 @@ def main(argv=None):
     import petsc4py
     user_options = cases.solver_options(case) + petsc_args
     petsc4py.init([sys.argv[0], *user_options])
-    for signum in (signal.SIGINT, signal.SIGTERM):
+    for signum in (signal.SIGINT, signal.SIGTERM):     # again: PETSc's initialisation installs its own
         signal.signal(signum, _interrupted)
     from petsc4py import PETSc
     status = _help(case) if PETSc.Options().hasName("help") else _run(case, out)
-    note = _never_used(user_options)
+    note = _never_used(user_options) if status in (0, 3) else ""   # a run cut short reads less
     if note:
         _say("warning", note)
     return status

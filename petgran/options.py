@@ -89,9 +89,10 @@ _KIND_WORDS = {float: "a number", int: "an integer", bool: "a boolean (0 or 1)",
 def listing():
     """Every declared option, one line each, grouped by prefix (``petgran options``)."""
     import importlib
-    for module in ("linalg.delassus", "solvers.cadoux", "solvers.inner.context", "solvers.interior_point",
+    for module in ("linalg.delassus", "solvers.cadoux", "solvers.inner", "solvers.interior_point",
                    "problems.creeping"):
         importlib.import_module(f"petgran.{module}")
+    _listed.update(REGISTRY)             # -help: not listed again when read
     return [REGISTRY[name].describe() for name in sorted(REGISTRY, key=lambda n: (REGISTRY[n].prefix, n))]
 
 

@@ -30,7 +30,7 @@ petsc4py.init(sys.argv[:1])
 import numpy as np  # noqa: E402
 
 from petgran import options  # noqa: E402
-from petgran.fem import assembly as fem  # noqa: E402
+from petgran.fem import postprocess  # noqa: E402
 from petgran.io import case as cases  # noqa: E402
 from petgran.problems import creeping  # noqa: E402
 from petgran.errors import ConvergenceError  # noqa: E402
@@ -191,7 +191,7 @@ def velocity_error(velocity, ref, vertices_only=False):
     """max-norm error relative to the reference velocity (None without a reference)."""
     if ref is None:
         return None
-    exact = fem.vertex_velocity(ref.disc, ref.velocity) if vertices_only else ref.velocity
+    exact = postprocess.vertex_velocity(ref.disc, ref.velocity) if vertices_only else ref.velocity
     return float(np.abs(velocity - exact).max() / np.abs(ref.velocity).max())
 
 
@@ -299,8 +299,8 @@ def plot(args, rows, info):
         ax.set_prop_cycle(color=plt.cm.tab20(np.linspace(0.0, 1.0, 20)))     # more solvers than tab10
         for r in (r for r in ok if r["mesh"] == m and r["tol"] == args.tol):
             # the fold's outer tests between the fixed point's own iterations
-            curve = sorted([tuple(h[1:]) for h in r["history"]]
-                           + [tuple(h) for h in r.get("fold_history", [])])
+            history, fold = r["history"], r.get("fold_history") or {"seconds": [], "residual": []}
+            curve = sorted(zip(history["seconds"] + fold["seconds"], history["residual"] + fold["residual"]))
             ax.loglog([t for t, _ in curve], [res for _, res in curve], marker=".", label=r["solver"])
         ax.set(title=f"Mesh {m}", xlabel="wall time of the fixed point (s, log)",
                ylabel="Fischer-Burmeister residual (max over points)")

@@ -4,9 +4,8 @@ output directories, and small Poiseuille cases built with overrides.
 The PETSc options database is global per process.  Tests that set options
 use the ``petsc_options`` fixture; on top of that every test runs inside
 ``_isolated_petsc_options``, which restores the database to what it was
-before the test — petgran itself writes its code defaults there
-(``options.set_default``), so without it one test's defaults would become
-the next test's "user" options.
+before the test, so that one test's options never become the next
+test's.
 """
 import os
 import pathlib
@@ -19,12 +18,18 @@ from petgran import options
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 CASES = ROOT / "cases"
 POISEUILLE = CASES / "poiseuille.toml"
+SILO = CASES / "silo_creeping.toml"
 
 
 def subprocess_env():
     """This process's environment without what would leak into a child run:
     PETSC_OPTIONS and the MPI launcher's variables (under mpiexec)."""
-    return {k: v for k, v in os.environ.items() if not k.startswith(("PETSC_OPTIONS", "OMPI_COMM_WORLD", "PMI_"))}
+    return {k: v for k, v in os.environ.items() if not k.startswith(("PETSC_OPTIONS", "OMPI_COMM_WORLD", "PMI_", "PMIX_"))}
+
+
+def mpiexec_env():
+    """subprocess_env() for a child mpiexec (OpenMPI refuses root without these)."""
+    return {**subprocess_env(), "OMPI_ALLOW_RUN_AS_ROOT": "1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1"}
 
 
 class OptionsGuard(options.Snapshot):

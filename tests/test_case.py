@@ -19,7 +19,7 @@ def test_poiseuille_case_loads(poiseuille_path):
     assert case["boundary"]["left"] == {"uy": 0.0}
     assert set(case["boundary"]) == {"bottom", "top", "left", "right"}
     assert case["reference"]["kind"] == "poiseuille"
-    assert case["solver"]["options"] == ""          # default filled in
+    assert case["solver"] == {"options": "", "residual": "alart_curnier", "tol": 1e-6}   # options filled in
 
 
 def case_files():
@@ -219,6 +219,5 @@ def test_jittered_mesh_keeps_its_boundary_and_moves_interior(poiseuille_path):
 @pytest.mark.parametrize("overrides", [["mesh.h=-0.1"], ["mesh.h=5"], ["mesh.x=[0.0, -1.0]"],
                                        ['mesh.h="fine"']])
 def test_bad_mesh_values_are_input_errors(poiseuille_path, overrides):
-    case = cases.load(poiseuille_path, overrides)
     with pytest.raises(InputError):
-        meshes.build(case["mesh"])
+        meshes.build(cases.load(poiseuille_path, overrides)["mesh"])

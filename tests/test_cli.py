@@ -1,4 +1,4 @@
-"""The command line and the output contract (DESIGN.md):
+"""The command line and the output contract (docs/architecture.md):
 
 ``petgran run CASE.toml [--set k=v ...] [--out DIR] [PETSc options]`` writes
 fields.xdmf + fields.h5 + summary.json into DIR; bad input ends with one
@@ -43,9 +43,12 @@ def assert_failed_cleanly(result, out, status, kind="error"):
 
 
 def assert_nothing_written(out):
+    """No fields; at most the summary of a failed run (converged: false)."""
     out = pathlib.Path(out)
-    for name in CONTRACT:
+    for name in ("fields.xdmf", "fields.h5"):
         assert not (out / name).exists(), name
+    if (out / "summary.json").exists():
+        assert json.loads((out / "summary.json").read_text())["solver"]["converged"] is False
     # no half-written staging directory left next to it either
     assert not list(out.parent.glob(".petgran-*"))
 
@@ -182,16 +185,6 @@ def test_diverged_velocity_solve_is_status_3(tmp_path):
     assert "petgran_A_" in line and "DIVERGED" in line
 
 
-def test_failed_run_keeps_an_earlier_result(tmp_path):
-    """Nothing is written on failure — an existing result is left as it was."""
-    out = tmp_path / "out"
-    assert petgran("run", POISEUILLE, *SMALL, "--out", out, cwd=tmp_path).returncode == 0
-    before = {name: (out / name).read_bytes() for name in CONTRACT}
-    result = petgran("run", POISEUILLE, *SMALL, "--out", out, "-petgran_max_it", "1", cwd=tmp_path)
-    assert result.returncode == 3
-    assert {name: (out / name).read_bytes() for name in CONTRACT} == before
-
-
 @pytest.fixture(scope="module")
 def successful_run(tmp_path_factory):
     """The Poiseuille case at h = 1/8 through the console script."""
@@ -210,15 +203,16 @@ def test_successful_run_exits_0_and_reports(successful_run):
     assert sorted(p.name for p in out.iterdir()) == sorted(CONTRACT)
 
 
-def test_fields_are_vertex_velocity_and_pressure(successful_run):
+def test_fields_are_vertex_velocity_and_cell_stress(successful_run):
     _, out = successful_run
     fields = meshio.read(out / "fields.xdmf")
     n = (8 + 1) * (16 + 1)                     # vertices of the 8 x 16 grid
     assert fields.points.shape[0] == n
     assert fields.cells_dict["triangle"].shape == (2 * 8 * 16, 3)
-    velocity, pressure = fields.point_data["velocity"], fields.point_data["pressure"]
+    velocity, pressure = fields.point_data["velocity"], fields.cell_data["pressure"][0]
     assert velocity.shape == (n, 2)
-    assert pressure.shape == (n,)
+    assert pressure.shape == (2 * 8 * 16,)
+    assert fields.cell_data["stress"][0].reshape(-1, 9).shape == (2 * 8 * 16, 9)
     assert np.isfinite(velocity).all() and np.isfinite(pressure).all()
     # the velocity is the Poiseuille profile along x (Bi = 0.4, Re = 1)
     from petgran.fem.reference import poiseuille_velocity
@@ -253,7 +247,7 @@ def test_default_output_directory_is_out_slash_case_name(tmp_path):
 def test_command_line_options_override_the_case_options(tmp_path):
     """solver.options from the case file, then the command line wins."""
     case = write_case(tmp_path / "c.toml", POISEUILLE_TEXT.replace(
-        "[reference]", '[solver]\noptions = "-petgran_inner_method pg"\n\n[reference]'))
+        "[solver]", '[solver]\noptions = "-petgran_inner_method pg"'))
     from_case = petgran("run", case, *SMALL, "--out", tmp_path / "a", cwd=tmp_path)
     from_line = petgran("run", case, *SMALL, "--out", tmp_path / "b", "-petgran_inner_method", "spg", cwd=tmp_path)
     assert from_case.returncode == from_line.returncode == 0
@@ -264,7 +258,7 @@ def test_command_line_options_override_the_case_options(tmp_path):
 
 def test_options_nothing_read_are_named_with_the_closest_name(tmp_path):
     case = write_case(tmp_path / "c.toml", POISEUILLE_TEXT.replace(
-        "[reference]", '[solver]\noptions = "-petgran_inner_metod pg"\n\n[reference]'))
+        "[solver]", '[solver]\noptions = "-petgran_inner_metod pg"'))
     result = petgran("run", case, *SMALL, "--out", tmp_path / "out", "-petgran_tl", "1e-3", "-petgran_monitor",
                      "-petgran_A_ksp_typ", "cg", "-options_left", "0", cwd=tmp_path)
     assert result.returncode == 0, result.stderr

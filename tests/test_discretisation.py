@@ -12,13 +12,16 @@ from skfem.assembly import BilinearForm
 from skfem.helpers import ddot, div, dot, sym_grad
 
 from petgran.fem import assembly as fem
+from petgran.fem.dirichlet import eliminate_dirichlet
+from petgran.fem.elements import ELEMENT_PAIRS
+from petgran.fem.postprocess import vertex_velocity
 from petgran import meshes
 from petgran.errors import InputError
 from petgran.rheology.drucker_prager import chi_inv
 
-PAIRS = sorted(fem.ELEMENT_PAIRS)
-CONTINUOUS = [name for name in PAIRS if not fem.ELEMENT_PAIRS[name].discontinuous]
-DISCONTINUOUS = [name for name in PAIRS if fem.ELEMENT_PAIRS[name].discontinuous]
+PAIRS = sorted(ELEMENT_PAIRS)
+CONTINUOUS = [name for name in PAIRS if not ELEMENT_PAIRS[name].discontinuous]
+DISCONTINUOUS = [name for name in PAIRS if ELEMENT_PAIRS[name].discontinuous]
 X, Y = (-1.0, 0.0), (-1.0, 1.0)
 AREA = (X[1] - X[0]) * (Y[1] - Y[0])
 WALLS = {"bottom": {"ux": 0.0, "uy": 0.0}, "top": {"ux": 0.0, "uy": 0.0},
@@ -42,7 +45,7 @@ def linear_velocity(basis, gradient):
 
 def test_pairs_are_the_papers():
     """§6.1.2 compares exactly these five pairs."""
-    assert set(fem.ELEMENT_PAIRS) == {"P1-P1", "P2-P1", "P2-P1d", "P3-P2d", "P4-P1d"}
+    assert set(ELEMENT_PAIRS) == {"P1-P1", "P2-P1", "P2-P1d", "P3-P2d", "P4-P1d"}
     assert set(CONTINUOUS) == {"P1-P1", "P2-P1"}
 
 
@@ -59,7 +62,7 @@ def test_linear_velocity_interpolation_is_exact(element):
 @pytest.mark.parametrize("element", PAIRS)
 def test_viscous_matrix_is_spd_after_dirichlet_elimination(element):
     disc = fem.discretise(tiny_mesh(), element, re=2.0, bulk=0.5, boundaries=WALLS)
-    A, _, _, _ = fem.eliminate_dirichlet(disc)
+    A, _, _, _ = eliminate_dirichlet(disc)
     dense = A.toarray()
     assert np.abs(dense - dense.T).max() <= EXACT * np.abs(dense).max()
     eigenvalues = np.linalg.eigvalsh(dense)
@@ -86,7 +89,7 @@ def test_eliminated_system_is_the_dirichlet_problem(element):
     boundaries = {"bottom": {"ux": 0.0, "uy": 0.0}, "top": {"ux": 0.75, "uy": 0.0},
                   "left": {"uy": 0.0}, "right": {"uy": 0.0}}
     disc = fem.discretise(tiny_mesh(), element, re=1.0, gravity=(1.0, 0.0), boundaries=boundaries)
-    A, H, l, k = fem.eliminate_dirichlet(disc)
+    A, H, l, k = eliminate_dirichlet(disc)
     u = spla.spsolve(A.tocsc(), l)
     expected = np.zeros(disc.basis.N)
     expected[disc.dirichlet_dofs] = disc.dirichlet_values
@@ -235,7 +238,7 @@ def test_boundary_pressure_pushes_inward():
 def test_vertex_velocity_of_linear_field():
     disc = fem.discretise(tiny_mesh(0.2), "P2-P1d", re=1.0)
     u = linear_velocity(disc.basis, G)
-    np.testing.assert_allclose(fem.vertex_velocity(disc, u), (G @ disc.mesh.p).T, atol=EXACT)
+    np.testing.assert_allclose(vertex_velocity(disc, u), (G @ disc.mesh.p).T, atol=EXACT)
 
 
 @pytest.mark.parametrize("element", PAIRS)

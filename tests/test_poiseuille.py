@@ -261,7 +261,7 @@ def test_tighter_tolerance_is_honoured(petsc_options, small_case):
     petsc_options.set("petgran_tol", "1e-8")
     solution = solve_creeping(small_case(*REFERENCE_RUN, h=1 / 8))
     assert solution.statistics["alart_curnier_residual"] < 1e-8
-    history = [residual for _, _, residual in solution.statistics["history"]]
+    history = solution.statistics["history"]["residual"]
     assert history[-1] == solution.statistics["alart_curnier_residual"]
 
 

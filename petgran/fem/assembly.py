@@ -51,9 +51,9 @@ def _element_gram(basis, terms):
     """The matrix of Σ_k c_k ∫ f_k(φ_j) · f_k(φ_i), as CSR; ``terms`` are pairs
     (f_k, c_k) with f_k a field of a basis function (value, divergence,
     symmetric gradient).  Each f_k is evaluated once per local basis function
-    and each pair i ≤ j contracted once: on the silo Mesh 4 this takes half
-    the time of scikit-fem's BilinearForm, which evaluates the whole form for
-    each of the 144 pairs of P2 vector functions (1.2 s against 2.2 s).
+    and each pair i ≤ j contracted once, where scikit-fem's BilinearForm
+    evaluates the whole form for each pair of P2 vector functions (twice the
+    time, bench/README.md).
     """
     terms = [(f, c) for f, c in terms if c != 0.0]
     shape = basis.dx.shape                                   # (n_el, n_qp)

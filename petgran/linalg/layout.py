@@ -122,9 +122,9 @@ class Layout:
         _permute_csr(csr.indptr.astype(PETSc.IntType, copy=False),
                      csr.indices.astype(PETSc.IntType, copy=False),
                      csr.data, owned, new_column, indptr, indices, data)
-        # PETSc's CSR insertion goes row by row (0.14 s for A on silo Mesh 4); wrapping the
-        # arrays and duplicating is a copy (0.03 s), and the matrix then owns its memory
-        # (a wrapper would outlive its arrays in a factor that is destroyed later)
+        # wrapping the arrays and duplicating is one copy (PETSc's CSR insertion goes row
+        # by row), and the matrix then owns its memory (a wrapper would outlive its
+        # arrays in a factor that is destroyed later)
         wrapper = PETSc.Mat().createAIJWithArrays(size=((nloc_r, n_r), (nloc_c, n_c)),
                                                   csr=(indptr, indices, data), comm=self.comm)
         if rows == cols == "velocity":

@@ -5,8 +5,9 @@ import math
 
 from ..errors import InputError
 from .generators import rectangle, silo
+from .graded_silo import graded_silo
 
-GENERATORS = {"rectangle": rectangle, "silo": silo}
+GENERATORS = {"rectangle": rectangle, "silo": silo, "graded_silo": graded_silo}
 
 
 def parameters(kind):
@@ -29,7 +30,7 @@ def check_value(kind, name, value):
     if annotation is int and isinstance(value, int) and not isinstance(value, bool):
         return value
     if annotation is tuple and isinstance(value, list) and len(value) == 2 and all(map(_finite, value)):
-        return tuple(float(v) for v in value)
+        return [float(v) for v in value]
     wanted = {float: "a finite number", int: "an integer", tuple: "a list of 2 finite numbers"}[annotation]
     raise InputError(f"mesh.{name} must be {wanted}, got {value!r}")
 

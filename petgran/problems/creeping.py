@@ -78,7 +78,7 @@ class CreepingProblem:
                 raise InputError("the interior-point baseline (Clarabel) runs on one rank only")
             self.law = Law(rheology["mu"], rheology["bi"], disc.point_weights, scale, PETSc.COMM_SELF)
             self.rheology = rheology
-            self.setup_products = 0
+            self.setup_products = self.setup_ksp_iterations = 0
         else:
             d = disc.dim
             self.layout = Layout.build(disc.basis.doflocs[:, ::d].T, disc.point_coords, disc.stress_size,
@@ -93,6 +93,7 @@ class CreepingProblem:
             self.cadoux = CadouxSolver(self.W, self.law, self.tao, self.inner,
                                        self.layout.vector(np.zeros(H.shape[0]), "stress"))
             self.setup_products = self.delassus.products
+            self.setup_ksp_iterations = self.delassus.ksp_iterations
         self.setup_seconds = time.perf_counter() - start
 
     @property
@@ -178,7 +179,7 @@ class CreepingProblem:
 
 def solve_creeping(case, comm=None):
     """Discretise ``case``, set up its problem and solve it once; the
-    statistics count the set-up's Delassus products too."""
+    statistics count the set-up's Delassus products and KSP iterations too."""
     kernels.compile_all()       # outside the timings (numba's cache)
     compile_kernels()
     start = time.perf_counter()
@@ -191,5 +192,7 @@ def solve_creeping(case, comm=None):
         problem.destroy()
     timings.update(setup=problem.setup_seconds, solve=statistics.pop("seconds"))
     statistics["delassus_products"] += problem.setup_products
+    if "ksp_iterations" in statistics:
+        statistics["ksp_iterations"] += problem.setup_ksp_iterations
     return CreepingSolution(disc=disc, velocity=velocity, stress=stress, strain=strain,
                             statistics=statistics, timings=timings)

@@ -112,8 +112,7 @@ def fischer_burmeister(lam, gamma, xi, mu):
 
 @njit(cache=True)
 def de_saxce_shift(gamma, mu, out):
-    """out[i] = (μ_i‖γ_T,i‖; 0) (rheology's shift of Alg. 1): numpy's norm
-    over the short axis took 6 ms on silo Mesh 4's points, this 1 ms."""
+    """out[i] = (μ_i‖γ_T,i‖; 0), the shift of Alg. 1, in one pass."""
     for i in range(gamma.shape[0]):
         t2 = 0.0
         for k in range(1, gamma.shape[1]):

@@ -1,6 +1,6 @@
 """Anderson acceleration of the De Saxcé shift in Cadoux's fixed point
 (:class:`Anderson`) and of the folded ADMM iteration (:class:`ADMMAnderson`,
-inner.py).
+:mod:`.inner.admm`).
 
 The outer loop of Alg. 1 is a fixed point s = G(s), G(s) = μ‖γ_T(λ(s))‖:
 plain iteration (s ← G(s)) oscillates on the silo and relaxation

@@ -93,7 +93,7 @@ def solve_primal(A, H, l, k, law, mu, bi):
     shift = np.zeros(n_q)
     lam = np.zeros((n_q, s))
     ip_iterations = 0
-    for it in range(progress.max_it + 1):
+    for it in range(progress.test.max_it + 1):
         if it > 0 and progress.done(it, law.residual(kind, lam.ravel(), gamma)):
             break
         P, q, A_c, b, cones = _primal_socp(A, H, l, k, shift, mu, bi, s)

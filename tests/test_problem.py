@@ -1,0 +1,42 @@
+"""The set-up-once problem object: many right-hand sides on one factorisation,
+warm starts, and the homogeneity of the Drucker-Prager law (Bi = 0: if (λ, u)
+solves the load l, (2λ, 2u) solves 2l)."""
+import numpy as np
+import pytest
+
+from petgran.io import case as cases
+from petgran.problems.creeping import CreepingProblem, discretise_case
+
+from conftest import SILO
+
+
+@pytest.fixture(scope="module")
+def silo_problem():
+    case = cases.load(SILO, ["mesh.vertices=300"])
+    disc, system = discretise_case(case)
+    problem = CreepingProblem(disc, system, case["rheology"])
+    yield problem, system
+    problem.destroy()
+
+
+def test_one_set_up_solves_many_loads(silo_problem):
+    problem, (A, H, l, k) = silo_problem
+    assert not k.any()                             # no Dirichlet lift: the load alone scales
+    u1, _, _, first = problem.solve()
+    u2, _, _, second = problem.solve(l=2 * l)
+    assert first["converged"] and second["converged"]
+    assert first["delassus_products"] > 0 and second["delassus_products"] > 0
+    scale = np.abs(u1).max()
+    # both solved to FB < 1e-2: the velocities agree to that order, relative to the flow
+    assert np.abs(u2 - 2 * u1).max() < 0.05 * 2 * scale
+    # (λ is not unique where the flow is rigid: W = H A⁻¹ Hᵀ is rank-deficient)
+
+
+def test_a_solved_start_ends_at_once(silo_problem):
+    problem, _ = silo_problem
+    u, lam, _, first = problem.solve()
+    again_u, _, _, again = problem.solve(lam0=lam)
+    assert again["converged"] and again["fixed_point_iterations"] == 0
+    assert again["delassus_products"] == 1        # W λ0 for the residual, nothing else
+    assert np.allclose(again_u, u, rtol=0, atol=1e-12 * np.abs(u).max())
+    assert first["stopping_test"] == again["stopping_test"]
