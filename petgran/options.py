@@ -60,6 +60,7 @@ def declare(prefix, name, kind, default, text, choices=None, shown_default=None)
 
 
 _GETTERS = {float: "getReal", int: "getInt", bool: "getBool", str: "getString"}
+_KIND_WORDS = {float: "a number", int: "an integer", bool: "a boolean (0 or 1)", str: "a word"}
 
 
 def read(option, default=None, prefix=None):
@@ -82,8 +83,6 @@ def read(option, default=None, prefix=None):
         raise InputError(f"option -{full} must be one of {', '.join(option.choices)}, got {value!r}")
     return value
 
-
-_KIND_WORDS = {float: "a number", int: "an integer", bool: "a boolean (0 or 1)", str: "a word"}
 
 
 def listing():

@@ -77,6 +77,7 @@ class CreepingProblem:
             if self.comm.getSize() > 1:
                 raise InputError("the interior-point baseline (Clarabel) runs on one rank only")
             self.law = Law(rheology["mu"], rheology["bi"], disc.point_weights, scale, PETSc.COMM_SELF)
+            self.test = StoppingTest(self.law.fb_defined)
             self.rheology = rheology
             self.setup_products = self.setup_ksp_iterations = 0
         else:
@@ -92,13 +93,10 @@ class CreepingProblem:
             self.tao, self.inner = inner_solver(self.W, self.law, self.comm, fold=False)
             self.cadoux = CadouxSolver(self.W, self.law, self.tao, self.inner,
                                        self.layout.vector(np.zeros(H.shape[0]), "stress"))
+            self.test = self.cadoux.test
             self.setup_products = self.delassus.products
             self.setup_ksp_iterations = self.delassus.ksp_iterations
         self.setup_seconds = time.perf_counter() - start
-
-    @property
-    def stopping_test(self):
-        return self.cadoux.test if self.kind != "interior_point" else StoppingTest(self.law.fb_defined)
 
     def solve(self, l=None, k=None, lam0=None):
         """Solve for the load l and lift k (replicated arrays in scikit-fem
@@ -149,7 +147,7 @@ class CreepingProblem:
         A, H, _, _ = self.system
         start = time.perf_counter()
         rheo = self.rheology
-        stats, u, lam, gamma = solve_primal(A, H, l, k, self.law, rheo["mu"], rheo["bi"])
+        stats, u, lam, gamma = solve_primal(A, H, l, k, self.law, rheo["mu"], rheo["bi"], self.test)
         statistics = self._statistics(stats, lam.ravel(), gamma)
         statistics.update(solver="interior_point", interior_point_iterations=stats.inner_iterations,
                           delassus_products=0, ranks=1, seconds=time.perf_counter() - start)
@@ -159,7 +157,7 @@ class CreepingProblem:
         law = self.law
         return {
             "converged": stats.converged,
-            "stopping_test": self.stopping_test.describe(),
+            "stopping_test": self.test.describe(),
             "fixed_point_iterations": stats.iterations,
             "inner_iterations": stats.inner_iterations,
             "stopping_residual": stats.residual,

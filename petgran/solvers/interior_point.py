@@ -18,7 +18,7 @@ import scipy.sparse as sp
 
 from .. import options
 from ..errors import ConvergenceError, InputError
-from .cadoux import Progress, StoppingTest, shift_mixing
+from .cadoux import Progress, shift_mixing
 
 PREFIX = "petgran_ip_"
 VERBOSE = options.declare(PREFIX, "verbose", bool, False, "print Clarabel's iterations")
@@ -73,12 +73,12 @@ def _stress(z, n_q, s, mu, bi):
     return lam
 
 
-def solve_primal(A, H, l, k, law, mu, bi):
+def solve_primal(A, H, l, k, law, mu, bi, test):
     """Alg. 3: s ← μ‖γ_T‖, u ← argmin of (39)/(42) at s, until the
     stopping residual (-petgran_residual) of (λ, γ) is below -petgran_tol."""
     if np.ndim(mu) or np.ndim(bi):
         raise InputError("the interior-point baseline needs a uniform mu and bi")
-    progress = Progress("interior-point fixed point", StoppingTest(law.fb_defined))
+    progress = Progress("interior-point fixed point", test)
     mixing = shift_mixing(law.comm)()
     kind = progress.stats.residual_kind
     verbose, gap = options.read(VERBOSE), options.read(TOL_GAP)
