@@ -9,7 +9,7 @@ DEBIAN_PACKAGES := python3-petsc4py python3-mpi4py python3-h5py python3-venv pyt
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 OUT ?= out
 
-.PHONY: setup test test-serial test-mpi case-poiseuille convergence bench-table2 bench-fig15 bench-robustness bench-linear clean
+.PHONY: setup test test-serial test-mpi case-poiseuille case-silo convergence bench-table2 bench-fig15 bench-robustness bench-linear clean
 
 setup: $(VENV)/.installed
 
@@ -37,6 +37,11 @@ test-mpi: setup
 
 case-poiseuille: setup
 	$(VENV)/bin/petgran run cases/poiseuille.toml --out $(OUT)/poiseuille
+
+# The silo discharge batch (Table 1, Fig. 9): one run per outlet, two at a time, resumable; then the
+# Beverloo fits, the table and the plot in $(OUT)/silo.  SILO="--mu 0.4", "--mu-i", "--outlets 0.5 1 2", "--quick"
+case-silo: setup
+	$(PY) scripts/silo_sweep.py --out $(OUT)/silo $(SILO)
 
 convergence: setup
 	$(PY) scripts/convergence.py --out bench

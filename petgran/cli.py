@@ -15,12 +15,15 @@ import time
 
 from .errors import ConvergenceError, InputError
 
-USAGE = """usage: petgran run CASE.toml [--set table.key=value ...] [--out DIR] [PETSc options]
+USAGE = """usage: petgran run CASE.toml [--set table.key=value ...] [--out DIR] [--quiet] [--restart]
+                   [PETSc options]
        petgran options      petgran's own PETSc options, their defaults and meaning
        petgran --help       this text
 
   --set table.key=value   override a case value (TOML syntax), e.g. --set rheology.bi=0.3
   --out DIR               output directory (default out/<case name>); replaced as a whole
+  --quiet                 no progress line per time step (cases with a [time] table)
+  --restart               continue the interrupted time-dependent run of --out from its last checkpoint
   PETSc options           any -option [value]; petgran's own start with -petgran_
                           (petgran options lists them; -help also sets up the case and lists
                           PETSc's options of its solvers, without solving)
@@ -40,10 +43,12 @@ def _say(kind, message):
 
 
 def _parse(argv):
-    case_path, sets, out, petsc_args = None, [], None, []
+    case_path, sets, out, petsc_args, flags = None, [], None, [], set()
     args = iter(argv)
     for arg in args:
-        if arg in ("--set", "--out"):
+        if arg in ("--quiet", "--restart"):
+            flags.add(arg[2:])
+        elif arg in ("--set", "--out"):
             value = next(args, None)
             if value is None:
                 raise InputError(f"{arg} needs a value")
@@ -63,7 +68,7 @@ def _parse(argv):
             case_path = arg
     if case_path is None:
         raise InputError("no case file given")
-    return case_path, sets, out, petsc_args
+    return case_path, sets, out, petsc_args, flags
 
 
 def _interrupted(signum, frame):
@@ -91,9 +96,11 @@ def main(argv=None):
     try:
         if argv[0] != "run":
             raise InputError(f"unknown command {argv[0]!r} (commands: run, options; see petgran --help)")
-        case_path, sets, out, petsc_args = _parse(argv[1:])
+        case_path, sets, out, petsc_args, flags = _parse(argv[1:])
         from .io import case as cases, output
         case = cases.load(case_path, sets)
+        if "restart" in flags and "time" not in case:
+            raise InputError("--restart continues a time-dependent run: the case has no [time] table")
         out = output.check_target(out or os.path.join("out", os.path.splitext(os.path.basename(case_path))[0]))
     except InputError as err:
         _say("error", err)
@@ -105,7 +112,12 @@ def main(argv=None):
     for signum in (signal.SIGINT, signal.SIGTERM):     # again: PETSc's initialisation installs its own
         signal.signal(signum, _interrupted)
     from petsc4py import PETSc
-    status = _help(case) if PETSc.Options().hasName("help") else _run(case, out)
+    if PETSc.Options().hasName("help"):
+        status = _help(case)
+    elif "time" in case:
+        status = _run_transient(case, out, flags)
+    else:
+        status = _run(case, out)
     note = _never_used(user_options) if status in (0, 3) else ""   # a run cut short reads less
     if note:
         _say("warning", note)
@@ -143,6 +155,23 @@ def _run(case, out):
                   f"{stats['stopping_residual_kind'].replace('_', '-')} residual "
                   f"{stats['stopping_residual']:.2e} < {stats['stopping_test']['tol']:.0e}) in "
                   f"{time.perf_counter() - start:.2f} s" + (f"; {shown}" if shown else "") + f"; wrote {out}")
+        return 0
+    return _failure(run)
+
+
+def _run_transient(case, out, flags):
+    """Time-step and write the case; the exit status."""
+    from .run import run_transient
+
+    def run():
+        start = time.perf_counter()
+        summary = run_transient(case, out, quiet="quiet" in flags, restart="restart" in flags)
+        record = summary["time"]
+        if _rank() == 0:
+            print(f"petgran: {record['ended']} after {record['steps']} steps (t = {record['time']:.3f}), "
+                  f"discharge rate {record['discharge']:.4f} ± {record['discharge_std']:.4f} (the last window's "
+                  f"mean), {record['cost_at_the_end']['mean_delassus_products']:.0f} Delassus products per step "
+                  f"there, in {time.perf_counter() - start:.1f} s; wrote {out}")
         return 0
     return _failure(run)
 

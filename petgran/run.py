@@ -1,12 +1,16 @@
-"""Run a case: solve, measure against its reference, write the output contract."""
+"""Run a case: solve (creeping) or time-step it (inertial), measure, write the output contract."""
+import math
 import sys
+import time
 
+import numpy as np
 from petsc4py import PETSc
 
 from .errors import ConvergenceError
 from .fem import postprocess, reference
-from .io import output
+from .io import checkpoint, output
 from .problems.creeping import solve_creeping
+from .problems.inertial import STEP_COLUMNS, InertialProblem, State, steady
 
 
 def _summary(case, **parts):
@@ -32,7 +36,102 @@ def run_case(case, out):
         summary["errors"] = reference.errors(case["reference"]["kind"], disc.basis, solution.velocity,
                                              case["rheology"])
     if rank == 0:
-        point_data, cell_data = postprocess.stress_fields(disc, solution.stress)
-        point_data["velocity"] = postprocess.vertex_velocity(disc, solution.velocity)
-        output.write(out, disc.mesh, point_data, cell_data, summary)
+        output.write(out, disc.mesh, *_fields(disc, solution.velocity, solution.stress), summary)
+    return summary
+
+
+def _fields(disc, velocity, stress):
+    point_data, cell_data = postprocess.stress_fields(disc, stress)
+    point_data["velocity"] = postprocess.vertex_velocity(disc, velocity)
+    return point_data, cell_data
+
+
+def _step_table(history):
+    return {name: [row[i] for row in history] for i, name in enumerate(STEP_COLUMNS)}
+
+
+def _discharge(history, window_steps):
+    """Q̃ as the mean over the last window of steps (the rate fluctuates), its
+    standard deviation there, and the last step's value."""
+    rates = [row[2] for row in history[-window_steps:]]
+    return {"discharge": float(np.mean(rates)), "discharge_std": float(np.std(rates)),
+            "discharge_last_step": history[-1][2]}
+
+
+def _steady_cost(history, window_steps):
+    """Mean and max Delassus products and seconds per step over the last window."""
+    last = history[-window_steps:]
+    products = [row[3] for row in last]
+    seconds = [row[6] for row in last]
+    return {"steps": len(last), "mean_delassus_products": float(np.mean(products)),
+            "max_delassus_products": int(max(products)), "mean_seconds": float(np.mean(seconds)),
+            "max_seconds": float(max(seconds))}
+
+
+def run_transient(case, out, quiet=False, restart=False):
+    """Time-step a case with a ``[time]`` table until its discharge rate is
+    steady or its final time (§5); checkpoints beside ``out`` allow
+    ``restart``.  Writes the final fields, the time series and the summary;
+    returns the summary."""
+    rank = PETSc.COMM_WORLD.getRank()
+    control = case["time"]
+    work = checkpoint.work_directory(out)
+    if rank == 0:
+        checkpoint.start(work, case, restart)
+    PETSc.COMM_WORLD.tompi4py().barrier()
+    start = time.perf_counter()
+    inertial = InertialProblem(case)
+    disc, dt = inertial.disc, inertial.dt
+    state, history = inertial.initial_state(), []
+    if restart:
+        step, t, velocity, stress, strain, history = checkpoint.load(work)
+        state = State(step, t, velocity, stress, strain)
+    steps = int(math.ceil(control["final_time"] / dt - 1e-9))
+    window_steps = max(1, int(round(control["steady_window"] / dt)))
+    ended = "final time"
+    try:
+        while state.step < steps:
+            began = time.perf_counter()
+            state, stats = inertial.step(state)
+            rate = inertial.discharge(state.velocity)
+            history.append((state.step, state.time, rate, stats["delassus_products"],
+                            stats["fixed_point_iterations"], stats["stopping_residual"], time.perf_counter() - began))
+            if rank == 0:
+                if not quiet:
+                    mean = np.mean([row[6] for row in history[-window_steps:]])
+                    print(f"step {state.step:5d}  t {state.time:8.3f}  Q {rate:.5f}  products "
+                          f"{stats['delassus_products']:4d}  residual {stats['stopping_residual']:.1e}  "
+                          f"{history[-1][6]:.2f} s/step  ETA {mean * (steps - state.step):.0f} s", flush=True)
+                if state.step % control["output_every"] == 0:
+                    checkpoint.save_snapshot(work, state.step, state.time, *_fields(disc, state.velocity,
+                                                                                     state.stress))
+                if state.step % control["checkpoint_every"] == 0:
+                    checkpoint.save(work, case, state, history)
+            if steady([row[1] for row in history], [row[2] for row in history], control["steady_window"],
+                      control["steady_tol"]):
+                ended = "steady discharge"
+                break
+    except ConvergenceError as err:
+        if rank == 0:
+            output.write_failure(out, _summary(case, solver={"converged": False, "error": str(err)},
+                                               steps=_step_table(history)))
+        raise
+    finally:
+        inertial.destroy()
+    summary = _summary(case, mesh={"vertices": disc.mesh.p.shape[1], "cells": disc.mesh.t.shape[1],
+                                   "velocity_dofs": disc.basis.N, "constraint_points": disc.n_points},
+                       solver={"converged": True, "stopping_test": stats["stopping_test"], "ranks": stats["ranks"],
+                               "inner_method": stats.get("inner_method")},
+                       time={"ended": ended, "steps": state.step, "time": state.time,
+                             **_discharge(history, window_steps),
+                             "cost_at_the_end": _steady_cost(history, window_steps)},
+                       steps=_step_table(history),
+                       timings={"assembly": inertial.assembly_seconds, "setup": inertial.problem.setup_seconds,
+                                "run": time.perf_counter() - start})
+    if rank == 0:
+        series = checkpoint.snapshots(work, state.step)
+        if not series or series[-1][0] < state.time:
+            series.append((state.time, *_fields(disc, state.velocity, state.stress)))
+        output.write(out, disc.mesh, *_fields(disc, state.velocity, state.stress), summary, series=series)
+        checkpoint.finish(work)
     return summary

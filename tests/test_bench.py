@@ -108,3 +108,21 @@ def test_linear_solvers_compare_the_velocity_solvers_on_one_solve(tmp_path):
     rows = json.loads((tmp_path / "late" / "linear_solvers.json").read_text())["rows"]
     assert [r["status"] for r in rows] == ["over 0.01 s"] * 4
     assert "| 1 |  |  | 1 | CHOLMOD (default) | over 0.01 s |" in (tmp_path / "late" / "linear_solvers.md").read_text()
+
+
+def test_silo_sweep_quick_fits_and_resumes(tmp_path):
+    """make case-silo SILO=--quick: three coarse, short runs, the fits, the
+    table and the plot; a rerun skips the finished runs."""
+    command = [sys.executable, "scripts/silo_sweep.py", "--out", str(tmp_path), "--quick", "--outlets", "1",
+               "1.5", "2"]
+    first = subprocess.run(command, cwd=ROOT, env=subprocess_env(), capture_output=True, text=True, timeout=600)
+    assert first.returncode == 0, first.stderr
+    result = json.loads((tmp_path / "silo_sweep.json").read_text())
+    rates = [row["discharge"] for row in result["rows"]]
+    assert rates == sorted(rates) and rates[0] > 0                 # a wider outlet discharges more
+    assert np.isfinite(result["fit"]["C"]) and result["fit"]["C"] > 0
+    for name in ("silo_sweep.md", "fig9.png"):
+        assert (tmp_path / name).stat().st_size > 0
+    assert "| paper | 1.35 | 0.83 |" in (tmp_path / "silo_sweep.md").read_text()
+    again = subprocess.run(command, cwd=ROOT, env=subprocess_env(), capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0 and "D = " not in again.stdout       # every run skipped

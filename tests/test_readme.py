@@ -1,6 +1,7 @@
 """Every command the README shows for running cases works as written, with
 the defaults (the ``sh`` blocks' lines that start with ``.venv/bin/petgran``,
-``mpiexec`` or ``make case-``)."""
+``mpiexec`` or ``make case-``).  Batches longer than a test (``make
+case-silo`` without ``--quick``, ``make bench-…``) are not run here."""
 import pathlib
 import re
 import shlex
@@ -20,7 +21,7 @@ def readme_commands():
     for block in re.findall(r"```sh\n(.*?)```", text, flags=re.S):
         for line in block.replace("\\\n", " ").splitlines():
             line = line.split("  #")[0].strip()
-            if line.startswith(RUNNABLE):
+            if line.startswith(RUNNABLE) and (not line.startswith("make case-silo") or "--quick" in line):
                 commands.append(line)
     return commands
 

@@ -21,9 +21,21 @@ def eliminate_dirichlet(disc):
     A.data *= keep[A.indices] * np.repeat(keep, np.diff(A.indptr))
     A.eliminate_zeros()
     A = (A + sp.diags(1.0 - keep)).tocsr()
-    l = disc.l - disc.A @ u_d
-    l[dofs] = values
+    l = lifted_load(disc, disc.l, u_d)
     H.data *= keep[H.indices]
     H.eliminate_zeros()
     k = disc.H @ u_d
     return A, H, l, k
+
+
+def lifted_load(disc, load, u_d=None):
+    """A load vector with the lift eliminated as :func:`eliminate_dirichlet`
+    does it: l − A u_D, and the Dirichlet values at the Dirichlet dofs (the
+    time stepper's new load of every step)."""
+    dofs, values = disc.dirichlet_dofs, disc.dirichlet_values
+    if u_d is None:
+        u_d = np.zeros(disc.A.shape[0])
+        u_d[dofs] = values
+    lifted = load - disc.A @ u_d
+    lifted[dofs] = values
+    return lifted

@@ -9,6 +9,7 @@ The stress is the paper's λ = pI − τ (compression positive), as the
 Cartesian tensor χ(λ) (Def. 1); p = Tr(λ)/d (eq. 12a).
 """
 import numpy as np
+from skfem import FacetBasis, LinearForm
 
 from ..rheology import drucker_prager as rheology
 
@@ -52,3 +53,16 @@ def stress_fields(disc, lam):
     values = cell_stress(disc, lam) if disc.pair.discontinuous else lam
     fields = {"stress": tensor(values), "pressure": pressure(values)}
     return ({}, fields) if disc.pair.discontinuous else (fields, {})
+
+
+def flux_functional(disc, name):
+    """The vector q with q·u = ∫_name u·n ds, the flux of u out through the
+    boundary ``name`` (the outlet's discharge rate)."""
+    mesh = disc.mesh
+    fbasis = FacetBasis(mesh, disc.basis.elem, facets=mesh.boundaries[name], intorder=2 * disc.pair.velocity_order)
+
+    @LinearForm
+    def normal_component(v, w):
+        return sum(v[i] * w.n[i] for i in range(mesh.dim()))
+
+    return normal_component.assemble(fbasis)

@@ -5,7 +5,10 @@ A case has the tables ``[mesh]`` (``kind`` + generator parameters),
 ``bulk``), ``[forcing]`` (``gravity``), ``[boundary.NAME]`` (``ux``, ``uy``:
 Dirichlet components; ``traction``, ``pressure``: surface forces; a mesh
 boundary not listed is traction-free), ``[reference]`` (``kind``: a closed
-form to measure errors against) and ``[solver]`` (``tol``, ``residual``,
+form to measure errors against), ``[time]`` (``dt``, ``final_time``,
+``steady_window``, ``steady_tol``, ``output_every``, ``checkpoint_every``:
+an inertial run, §5), ``[mu_i]`` (``mu_s``, ``delta_mu``, ``i0``,
+``grain`` = d_p/L: the μ(I) rheology, §6.2.2) and ``[solver]`` (``tol``, ``residual``,
 ``max_it``: the stopping test, and ``options``: raw PETSc options; the
 command line overrides both).  ``--set table.key=value``
 overrides a value (TOML syntax for the value).
@@ -20,6 +23,7 @@ from ..fem.elements import ELEMENT_PAIRS, velocity_components
 from ..errors import InputError
 from ..fem.reference import REFERENCES
 from ..rheology.law import RESIDUALS
+from ..rheology.mu_of_i import MuOfI
 
 SCHEMA = {
     "title": None,
@@ -30,7 +34,10 @@ SCHEMA = {
     "boundary": None,        # one table per boundary name
     "reference": {"kind"},
     "solver": {"options", "tol", "residual", "max_it"},
+    "time": {"dt", "final_time", "steady_window", "steady_tol", "output_every", "checkpoint_every"},
+    "mu_i": {"mu_s", "delta_mu", "i0", "grain"},
 }
+TIME_DEFAULTS = {"steady_window": 1.0, "steady_tol": 1e-3, "output_every": 10, "checkpoint_every": 10}
 # [solver] keys that are defaults of petgran options (the command line wins)
 SOLVER_OPTIONS = {"tol": "petgran_tol", "residual": "petgran_residual", "max_it": "petgran_max_it"}
 BOUNDARY_KEYS = {*velocity_components(3), "traction", "pressure"}
@@ -79,7 +86,7 @@ def validate(case):
     for key, value in full["mesh"].items():
         if key != "kind":
             full["mesh"][key] = meshes.check_value(kind, key, value)
-    for table in ("discretisation", "rheology", "forcing", "reference", "solver"):
+    for table in ("discretisation", "rheology", "forcing", "reference", "solver", "time", "mu_i"):
         if table in full:
             if not isinstance(full[table], dict):
                 raise InputError(f"{table} must be a table")
@@ -114,6 +121,16 @@ def validate(case):
         for key in (*velocity_components(3), "pressure"):
             if key in bc:
                 bc[key] = _number(bc, key, f"boundary.{name}.")
+    if "time" in full:
+        _validate_time(full)
+    if "mu_i" in full:
+        if "time" not in full:
+            raise InputError("[mu_i] needs a [time] table: mu(I) is evaluated explicitly at every time step")
+        for key in sorted(SCHEMA["mu_i"]):
+            if key not in full["mu_i"]:
+                raise InputError(f"mu_i.{key} is missing; [mu_i] needs {', '.join(sorted(SCHEMA['mu_i']))}")
+            full["mu_i"][key] = _number(full["mu_i"], key, "mu_i.")
+        MuOfI(**full["mu_i"])                   # its ranges
     solver = full["solver"]
     if not isinstance(solver["options"], str):
         raise InputError("solver.options must be a string of PETSc options")
@@ -127,6 +144,28 @@ def validate(case):
                                or solver["max_it"] < 0):
         raise InputError(f"solver.max_it must be a non-negative integer, got {solver['max_it']!r}")
     return full
+
+
+def _validate_time(full):
+    """[time]: dt > 0, final_time > dt, steady_window >= dt, steady_tol > 0, output and checkpoint periods >= 1."""
+    time = {**TIME_DEFAULTS, **full["time"]}
+    for key in ("dt", "final_time"):
+        if key not in time:
+            raise InputError(f"time.{key} is missing; [time] needs dt and final_time")
+    for key in ("dt", "final_time", "steady_window", "steady_tol"):
+        time[key] = _number(time, key, "time.")
+    if not time["dt"] > 0:
+        raise InputError(f"time step time.dt must be positive, got {time['dt']}")
+    if not time["final_time"] >= time["dt"]:
+        raise InputError(f"time.final_time must be at least one step (dt = {time['dt']}), got {time['final_time']}")
+    if not time["steady_window"] >= time["dt"]:
+        raise InputError(f"time.steady_window must be at least dt, got {time['steady_window']}")
+    if not time["steady_tol"] > 0:
+        raise InputError(f"time.steady_tol must be positive, got {time['steady_tol']}")
+    for key in ("output_every", "checkpoint_every"):
+        if isinstance(time[key], bool) or not isinstance(time[key], int) or time[key] < 1:
+            raise InputError(f"time.{key} must be a positive integer (steps), got {time[key]!r}")
+    full["time"] = time
 
 
 def solver_options(case):

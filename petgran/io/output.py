@@ -23,6 +23,7 @@ from ..errors import InputError
 from ..fem.elements import cell_type
 
 FIELDS = ("fields.xdmf", "fields.h5")
+SERIES = ("series.xdmf", "series.h5")       # an inertial run's time series
 SUMMARY = "summary.json"
 _STAGING = ".petgran-staging-"          # + host-pid-random
 _staging_now = []                       # staging directories of this process (for an interrupt)
@@ -56,7 +57,7 @@ def _is_result(directory):
         return True
     try:
         with open(os.path.join(directory, SUMMARY)) as handle:
-            return "petgran" in json.load(handle) and entries <= set(FIELDS) | {SUMMARY}
+            return "petgran" in json.load(handle) and entries <= set(FIELDS) | set(SERIES) | {SUMMARY}
     except (OSError, ValueError):
         return False
 
@@ -117,8 +118,10 @@ def _write_summary(staging, summary):
         json.dump(_jsonable({"petgran": __version__, **summary}), handle, indent=2)
 
 
-def write(directory, mesh, point_data, cell_data, summary):
-    """The fields (vertex and cell data) and the summary, as a whole, into directory."""
+def write(directory, mesh, point_data, cell_data, summary, series=()):
+    """The fields (vertex and cell data), the time series [(t, point data, cell
+    data)] if any (one XDMF file ParaView opens as an animation) and the
+    summary, as a whole, into directory."""
     directory = os.path.abspath(directory)
     staging = _staging(directory)
     try:
@@ -126,10 +129,27 @@ def write(directory, mesh, point_data, cell_data, summary):
         meshio.Mesh(mesh.p.T, cells, point_data=point_data,
                     cell_data={name: [values] for name, values in cell_data.items()}
                     ).write(os.path.join(staging, FIELDS[0]))
+        if series:
+            _write_series(staging, mesh.p.T, cells, series)
         _write_summary(staging, summary)
         _swap_in(staging, directory)
     finally:
         discard_staging()
+
+
+def _write_series(staging, points, cells, series):
+    """series.xdmf + series.h5 in staging (meshio's TimeSeriesWriter opens its
+    .h5 in the working directory, hence the chdir)."""
+    here = os.getcwd()
+    os.chdir(staging)
+    try:
+        with meshio.xdmf.TimeSeriesWriter(SERIES[0]) as writer:
+            writer.write_points_cells(points, cells)
+            for t, point_data, cell_data in series:
+                writer.write_data(t, point_data=point_data,
+                                  cell_data={name: [values] for name, values in cell_data.items()})
+    finally:
+        os.chdir(here)
 
 
 def write_failure(directory, summary):

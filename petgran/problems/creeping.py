@@ -64,15 +64,17 @@ def _labelled(rows, columns):
 
 class CreepingProblem:
     """The solver of ``-petgran_solver`` set up once on the system (A, H, l, k)
-    of ``disc`` (Dirichlet values eliminated); :meth:`solve` many times."""
+    of ``disc`` (Dirichlet values eliminated); :meth:`solve` many times.
+    ``scale``: the stress of a unit strain rate per constraint point (η_r = 2/Re
+    by default), the metric in which the law's residuals are measured."""
 
-    def __init__(self, disc, system, rheology, comm=None):
+    def __init__(self, disc, system, rheology, comm=None, scale=None):
         self.comm = comm or PETSc.COMM_WORLD
         self.disc, self.system = disc, system
         start = time.perf_counter()
         self.kind = options.read(SOLVER)
         A, H, _, _ = system
-        scale = stress_scale(rheology)
+        scale = stress_scale(rheology) if scale is None else np.asarray(scale, dtype=float)
         if self.kind == "interior_point":
             if self.comm.getSize() > 1:
                 raise InputError("the interior-point baseline (Clarabel) runs on one rank only")
@@ -89,7 +91,7 @@ class CreepingProblem:
             self.ksp = velocity_solver(self.A)
             self.W, self.delassus = delassus_operator(self.H, self.ksp)
             self.law = Law(rheology["mu"], rheology["bi"], self.layout.local_points(disc.point_weights),
-                           scale, self.comm)
+                           self.layout.local_points(scale) if np.ndim(scale) else scale, self.comm)
             self.tao, self.inner = inner_solver(self.W, self.law, self.comm, fold=False)
             self.cadoux = CadouxSolver(self.W, self.law, self.tao, self.inner,
                                        self.layout.vector(np.zeros(H.shape[0]), "stress"))
@@ -97,6 +99,10 @@ class CreepingProblem:
             self.setup_products = self.delassus.products
             self.setup_ksp_iterations = self.delassus.ksp_iterations
         self.setup_seconds = time.perf_counter() - start
+
+    def set_friction(self, mu):
+        """μ per constraint point (scikit-fem order, replicated): a new law, the same A."""
+        self.law.set_friction(mu if self.kind == "interior_point" else self.layout.local_points(mu))
 
     def solve(self, l=None, k=None, lam0=None):
         """Solve for the load l and lift k (replicated arrays in scikit-fem

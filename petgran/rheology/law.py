@@ -36,6 +36,16 @@ class Law:
         # φ_FB needs Bi = 0 and μ > 0 on every rank: decided once, not at every residual
         self.fb_defined = self.comm.allreduce(bool(self.frictional and (self.mu > 0).all()), op=MPI.LAND)
 
+    def set_friction(self, mu):
+        """New friction coefficients at the owned points (μ(I), explicit per time
+        step); the law keeps its kind (frictional, FB defined) only if μ stays positive."""
+        mu = np.broadcast_to(np.asarray(mu, dtype=float), (self.n,))
+        if (mu < 0).any():
+            raise ValueError("friction coefficient must be non-negative")
+        if self.fb_defined and not self.comm.allreduce(bool((mu > 0).all()), op=MPI.LAND):
+            raise ValueError("the Fischer-Burmeister residual needs mu > 0 at every point")
+        self.mu[:] = mu
+
     def _blocks(self, vec_or_array):
         array = vec_or_array.array if hasattr(vec_or_array, "array") else vec_or_array
         return array.reshape(self.n, -1)

@@ -1,0 +1,119 @@
+"""Inertial flows (§5): the characteristics time stepper over one creeping problem.
+
+Every step solves the problem of §4 with a(u, v) += (1/Δt)∫u·v and
+l(v) += (1/Δt)∫(u^k∘X^k)·v, X^k(x) = x − Δt u^k(x) (§5.2,
+:mod:`..fem.characteristics`).  Δt is fixed, so A, its factorisation and the
+Delassus operator are set up once (:class:`.creeping.CreepingProblem`); a
+step changes the load (and, with μ(I), the law) and starts from the previous
+step's λ.  μ(I) (§6.2.2, :mod:`..rheology.mu_of_i`) is evaluated explicitly
+at the constraint points from the previous step's γ and λ.
+
+The discharge rate is the flux out through the ``outlet`` boundary,
+∫ u·n ds; on a half-silo (a mesh with a symmetry ``axis``) it is doubled:
+Q̃, the paper's dimensionless rate of the whole silo (Q = √g L^{3/2} Q̃).
+"""
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import meshes, options
+from ..fem import assembly, dirichlet, postprocess
+from ..fem.characteristics import Characteristics
+from ..rheology.mu_of_i import MuOfI
+from .creeping import CreepingProblem
+
+# A step starts from the previous step's λ: the secant prediction of the Cadoux loop
+# blew up there (silo D = 1, step 34: FB 2e-2 to 3e6 in ten iterations; bench/README.md)
+STEP_DEFAULTS = {"petgran_warm_start": "previous"}
+STEP_COLUMNS = ("step", "time", "discharge", "delassus_products", "fixed_point_iterations", "residual",
+                "seconds")
+
+
+@dataclass
+class State:
+    step: int
+    time: float
+    velocity: np.ndarray     # dof vector, scikit-fem numbering
+    stress: np.ndarray       # (n_Q, s) λ
+    strain: np.ndarray       # (n_Q, s) γ
+
+
+class InertialProblem:
+    """The time stepper of a case with a ``[time]`` table: set up once, :meth:`step` many times."""
+
+    def __init__(self, case, comm=None):
+        self.dt = case["time"]["dt"]
+        self.mu_i = MuOfI(**case["mu_i"]) if "mu_i" in case else None
+        rheology = dict(case["rheology"])
+        if self.mu_i:
+            rheology["mu"] = self.mu_i.mu_s     # the law's kind at set-up; μ(I) from the first step
+        start = time.perf_counter()
+        self.disc = assembly.discretise(meshes.build(case["mesh"]), case["discretisation"]["element"],
+                                        re=rheology["re"], bulk=rheology["bulk"],
+                                        gravity=case["forcing"]["gravity"], boundaries=case["boundary"],
+                                        inverse_dt=1.0 / self.dt)
+        system = dirichlet.eliminate_dirichlet(self.disc)
+        self.characteristics = Characteristics(self.disc.basis)
+        boundaries = self.disc.mesh.boundaries or {}
+        self.outlet = postprocess.flux_functional(self.disc, "outlet") if "outlet" in boundaries else None
+        self.mirror = 2.0 if "axis" in boundaries else 1.0
+        self.assembly_seconds = time.perf_counter() - start
+        with options.inserted(STEP_DEFAULTS):
+            self.problem = CreepingProblem(self.disc, system, rheology, comm, scale=self._stress_scale(rheology))
+
+    def _stress_scale(self, rheology):
+        """η_q = 2/Re + |e_q|/Δt, the viscous and inertial stress of a unit
+        strain rate over the point's cell (|e_q|: its area; for continuous
+        stresses the point's lumped area): the law's residuals are then in
+        the metric of the step's operator, where 2/Re alone (0.02 at Re = 100)
+        let a FB tolerance of 1e-2 pass strain-rate errors of 0.5
+        (bench/README.md)."""
+        disc = self.disc
+        if disc.point_elements is not None:
+            cell = disc.basis.dx.sum(axis=1)[disc.point_elements]        # the cells' areas
+        else:
+            cell = disc.point_weights
+        return 2.0 / rheology["re"] + cell / self.dt
+
+    def initial_state(self):
+        """At rest, unstressed, at t = 0."""
+        s = self.disc.stress_size
+        n_q = self.disc.n_points
+        return State(0, 0.0, np.zeros(self.disc.basis.N), np.zeros((n_q, s)), np.zeros((n_q, s)))
+
+    def discharge(self, velocity):
+        """Q̃ = mirror · ∫_outlet u·n ds (NaN without an outlet)."""
+        return self.mirror * float(self.outlet @ velocity) if self.outlet is not None else float("nan")
+
+    def step(self, state):
+        """One step from ``state``: the next state and the solve's statistics
+        (ConvergenceError if the step's solve does not converge)."""
+        load = dirichlet.lifted_load(self.disc, self.disc.l + self.characteristics.load(state.velocity, self.dt))
+        if self.mu_i:
+            self.problem.set_friction(self.mu_i.at_points(state.strain, state.stress, self.disc.point_weights))
+        velocity, stress, strain, stats = self.problem.solve(l=load, lam0=state.stress)
+        return State(state.step + 1, (state.step + 1) * self.dt, velocity, stress, strain), stats
+
+    def destroy(self):
+        self.problem.destroy()
+
+
+def window_means(times, rates, window):
+    """The mean discharge rate over the last ``window`` of time and over the
+    window before it (None while the run is shorter than two windows)."""
+    times, rates = np.asarray(times), np.asarray(rates)
+    if not len(times) or times[-1] < 2 * window - 1e-9:
+        return None
+    last = times > times[-1] - window + 1e-9
+    before = (times > times[-1] - 2 * window + 1e-9) & ~last
+    return rates[last].mean(), rates[before].mean()
+
+
+def steady(times, rates, window, tol):
+    """Whether the discharge rate is steady: its mean over the last ``window``
+    of time differs from the mean over the window before by at most tol
+    (relative).  Means, because the rate of a discharging silo fluctuates
+    from step to step (bench/README.md)."""
+    means = window_means(times, rates, window)
+    return means is not None and abs(means[0] - means[1]) <= tol * abs(means[0])

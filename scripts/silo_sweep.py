@@ -1,0 +1,160 @@
+"""The silo discharge batch (§6.2.1, Table 1, Fig. 9): Q̃ against the outlet D.
+
+    python scripts/silo_sweep.py --out out/silo [--outlets 0.5 0.75 1 1.25 1.5 2] [--mu 0.5] [--re 100]
+                                 [--bi 0] [--mu-i] [--jobs 2] [--quick] [--set key=value ...]
+
+Each outlet is one ``petgran run cases/silo_discharge.toml`` process (``--jobs``
+at a time) into OUT/D<value>; a rerun skips the runs that finished and
+continues interrupted ones from their checkpoint (``--restart``).  Then fits
+Q̃ = C (D̃ − k d̃_p)^{3/2} (k in grain diameters, d̃_p = 1/11.2: L = 11.2 d_p as
+in Table 1) by linear least squares on Q̃^{2/3}, and Q̃ = C (D̃ − k d̃_p)^n with
+a free exponent n, and writes OUT/silo_sweep.md (the fit, a table in Table 1's
+layout with the paper's values), OUT/silo_sweep.json and OUT/fig9.png.
+``--mu-i`` runs the μ(I) silo of §6.2.2 (μ_s = 0.32, Δμ = 0.28, I₀ = 0.4).
+"""
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+
+GRAIN = 1 / 11.2                     # d_p / L (Table 1)
+CASE = "cases/silo_discharge.toml"
+# Table 1 (Re, Bi) columns, C and k per mu; the mu(I) silo of Sec. 6.2.2 with Staron et al. 2014
+PAPER = {(100.0, 0.0): {0.3: (1.70, 0.0), 0.4: (1.54, 0.87), 0.5: (1.35, 0.83)},
+         (100.0, 0.1): {0.3: (1.44, 0.96), 0.4: (1.52, 2.49), 0.5: (1.43, 3.2)},
+         (1000.0, 0.0): {0.3: (1.77, 0.0), 0.4: (1.54, 0.38), 0.5: (1.35, 0.22)},
+         (10.0, 0.0): {0.3: (2.00, 3.34), 0.4: (1.48, 3.07), 0.5: (1.33, 3.56)}}
+PAPER_MU_I = {"paper": (1.48, 0.52), "Staron et al. 2014": (1.48, 0.73)}
+MU_I = {"mu_i.mu_s": 0.32, "mu_i.delta_mu": 0.28, "mu_i.i0": 0.4, "mu_i.grain": GRAIN}
+QUICK = ["mesh.h_max=1.0", "time.final_time=1.0", "time.dt=0.05"]
+
+
+def run_one(args, outlet):
+    """One outlet's run (skipped if finished, continued if interrupted); its summary or None."""
+    out = os.path.join(args.out, f"D{outlet:g}")
+    summary = os.path.join(out, "summary.json")
+    if os.path.exists(summary):
+        with open(summary) as handle:
+            done = json.load(handle)
+        if done.get("solver", {}).get("converged"):
+            return done
+    work = os.path.join(args.out, f".D{outlet:g}.petgran-work")
+    sets = [f"mesh.outlet={outlet}", f"rheology.mu={args.mu}", f"rheology.re={args.re}", f"rheology.bi={args.bi}",
+            *([f"{k}={v}" for k, v in MU_I.items()] if args.mu_i else []), *(QUICK if args.quick else []),
+            *args.set]
+    command = [sys.executable, "-m", "petgran.cli", "run", CASE, "--out", out, "--quiet",
+               *(["--restart"] if os.path.exists(os.path.join(work, "checkpoint.npz")) else []),
+               *[word for s in sets for word in ("--set", s)]]
+    result = subprocess.run(command, capture_output=True, text=True)
+    print(f"D = {outlet:g}: {(result.stdout + result.stderr).strip().splitlines()[-1]}", flush=True)
+    if result.returncode != 0 or not os.path.exists(summary):
+        return None
+    with open(summary) as handle:
+        return json.load(handle)
+
+
+def beverloo_fit(outlets, rates):
+    """Q = C (D − k d)^{3/2}: linear least squares on Q^{2/3} = C^{2/3} D − C^{2/3} k d."""
+    slope, intercept = np.polyfit(outlets, np.asarray(rates) ** (2 / 3), 1)
+    return slope ** 1.5, -intercept / (slope * GRAIN)
+
+
+def free_exponent_fit(outlets, rates, start):
+    """Q = C (D − k d)^n by nonlinear least squares from the 3/2 fit."""
+    from scipy.optimize import curve_fit
+
+    def law(d, c, k, n):
+        return c * np.maximum(d - k * GRAIN, 1e-12) ** n
+    (c, k, n), _ = curve_fit(law, outlets, rates, p0=(*start, 1.5), maxfev=20000)
+    return c, k, n
+
+
+def write(args, rows, seconds):
+    outlets = [r["outlet"] for r in rows]
+    rates = [r["discharge"] for r in rows]
+    c, k = beverloo_fit(outlets, rates)
+    c_n, k_n, n = free_exponent_fit(outlets, rates, (c, k)) if len(rows) >= 4 else (np.nan, np.nan, np.nan)
+    rheology = "mu(I) (mu_s 0.32, delta_mu 0.28, I0 0.4)" if args.mu_i else f"mu = {args.mu:g}"
+    paper = PAPER_MU_I if args.mu_i else {"paper": PAPER.get((args.re, args.bi), {}).get(args.mu, (np.nan,) * 2)}
+    from petgran.io.output import machine
+    info = machine()
+    lines = [f"# Silo discharge sweep: {rheology}, Re = {args.re:g}, Bi = {args.bi:g}", "",
+             f"`{' '.join(sys.argv)}`; {len(rows)} outlets, {seconds:.0f} s in all ({args.jobs} at a time) on "
+             f"{info['cpu']}, {info['cores']} cores.  Q̃: the whole silo's dimensionless discharge rate "
+             "(twice the half-silo's flux through the outlet), at steady discharge or the final time.", "",
+             "| D̃ | Q̃ | ended | t | steps | products per step (mean / max, last window) | s per step | vertices |",
+             "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        cost = r["cost"]
+        lines.append(f"| {r['outlet']:g} | {r['discharge']:.4f} | {r['ended']} | {r['time']:.2f} | {r['steps']} | "
+                     f"{cost['mean_delassus_products']:.1f} / {cost['max_delassus_products']} | "
+                     f"{cost['mean_seconds']:.3f} | {r['vertices']} |")
+    lines += ["", "Beverloo fits, k in grain diameters (L = 11.2 d_p), beside the paper's (Table 1 layout):", "",
+              "| | C | k | exponent |", "|---|---|---|---|",
+              f"| petgran, exponent 3/2 | {c:.3f} | {k:.2f} | 1.5 |",
+              f"| petgran, free exponent | {c_n:.3f} | {k_n:.2f} | {n:.3f} |"]
+    lines += [f"| {name} | {pc:.2f} | {pk:.2f} | 1.5 |" for name, (pc, pk) in paper.items()]
+    with open(os.path.join(args.out, "silo_sweep.md"), "w") as handle:
+        handle.write("\n".join(lines) + "\n")
+    with open(os.path.join(args.out, "silo_sweep.json"), "w") as handle:
+        json.dump({"command": sys.argv, "machine": info, "seconds": seconds, "rows": rows,
+                   "fit": {"C": c, "k": k}, "free_fit": {"C": c_n, "k": k_n, "exponent": n},
+                   "paper": paper}, handle, indent=2)
+    plot(args, outlets, rates, (c, k), (c_n, k_n, n), rheology)
+    print("\n".join(lines[-6:]))
+
+
+def plot(args, outlets, rates, fit, free, rheology):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    d = np.linspace(min(outlets) * 0.9, max(outlets) * 1.05, 100)
+    fig, ax = plt.subplots(figsize=(5.5, 4.2))
+    ax.plot(outlets, rates, "o", label="petgran")
+    ax.plot(d, fit[0] * np.maximum(d - fit[1] * GRAIN, 0) ** 1.5, "-",
+            label=f"C (D - k d_p)^(3/2): C = {fit[0]:.2f}, k = {fit[1]:.2f}")
+    if np.isfinite(free[2]):
+        ax.plot(d, free[0] * np.maximum(d - free[1] * GRAIN, 0) ** free[2], "--", label=f"free exponent {free[2]:.2f}")
+    ax.set(xlabel="outlet D / L", ylabel="discharge rate Q / (g^1/2 L^3/2)",
+           title=f"Fig. 9: {rheology}, Re = {args.re:g}, Bi = {args.bi:g}")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(os.path.join(args.out, "fig9.png"), dpi=120)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", default="out/silo")
+    parser.add_argument("--outlets", type=float, nargs="+", default=[0.5, 0.75, 1.0, 1.25, 1.5, 2.0])
+    parser.add_argument("--mu", type=float, default=0.5)
+    parser.add_argument("--re", type=float, default=100.0)
+    parser.add_argument("--bi", type=float, default=0.0)
+    parser.add_argument("--mu-i", action="store_true", help="the mu(I) rheology of Sec. 6.2.2")
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--quick", action="store_true", help="coarse mesh, one time unit (tests)")
+    parser.add_argument("--set", action="append", default=[], help="a case override for every run")
+    args = parser.parse_args()
+    if len(args.outlets) < 3:
+        parser.error("the fit needs at least 3 outlets")
+    os.makedirs(args.out, exist_ok=True)
+    start = time.perf_counter()
+    with ThreadPoolExecutor(args.jobs) as pool:
+        summaries = list(pool.map(lambda d: run_one(args, d), args.outlets))
+    failed = [d for d, s in zip(args.outlets, summaries) if s is None]
+    if failed:
+        raise SystemExit(f"silo_sweep: the runs of D = {', '.join(f'{d:g}' for d in failed)} failed "
+                         "(their lines above say why); rerun to continue them")
+    rows = [{"outlet": d, "discharge": s["time"]["discharge"], "ended": s["time"]["ended"], "time": s["time"]["time"],
+             "steps": s["time"]["steps"], "cost": s["time"]["cost_at_the_end"], "vertices": s["mesh"]["vertices"]}
+            for d, s in zip(args.outlets, summaries)]
+    write(args, rows, time.perf_counter() - start)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,144 @@
+"""Inertial runs (§5): μ(I), the steady-state test, bad input, a kill and a
+restart that reproduces the uninterrupted trajectory, serial against mpiexec."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from petgran.errors import InputError
+from petgran.problems.inertial import steady
+from petgran.rheology.mu_of_i import MuOfI
+
+from conftest import CASES, mpiexec_env, subprocess_env
+from test_cli import petgran
+
+DISCHARGE = CASES / "silo_discharge.toml"
+# a coarse silo, 8 steps of 0.05, a checkpoint and a snapshot every step
+SHORT = ["--set", "mesh.h_max=1.0", "--set", "mesh.outlet=2.0", "--set", "time.dt=0.05", "--set",
+         "time.final_time=0.4", "--set", "time.checkpoint_every=1", "--set", "time.output_every=2"]
+
+
+def test_mu_of_i_limits_and_values():
+    law = MuOfI(mu_s=0.32, delta_mu=0.28, i0=0.4, grain=1 / 11.2)
+    shear = np.array([0.0, 0.0, 1.0, 1.0, 1e6])
+    pressure = np.array([0.0, 1.0, 0.0, 1 / 11.2 ** 2, 1.0])
+    i = law.inertial_number(shear, pressure)
+    assert i[0] == i[1] == 0 and np.isinf(i[2]) and i[3] == pytest.approx(1.0)
+    mu = law.friction(i)
+    assert np.isfinite(mu).all()
+    assert mu[0] == mu[1] == 0.32 and mu[2] == pytest.approx(0.60)
+    assert mu[3] == pytest.approx(0.32 + 0.28 / (0.4 / 1.0 + 1))                 # μ_s + Δμ/(I₀/I + 1)
+    assert 0.32 < mu[4] < 0.60
+    with pytest.raises(InputError):
+        MuOfI(mu_s=0.32, delta_mu=-0.1, i0=0.4, grain=0.1)
+
+
+def test_steady_compares_the_means_of_two_windows():
+    times = list(np.arange(1, 201) * 0.05)
+    fluctuating = [1.0 + 0.05 * np.sin(t * 2 * np.pi * 3.3) for t in times]   # about ±5 %, mean steady
+    assert steady(times, fluctuating, 2.0, 2e-2)
+    growing = [t for t in times]
+    assert not steady(times, growing, 2.0, 2e-2)
+    assert not steady(times[:30], fluctuating[:30], 2.0, 1.0)                 # shorter than two windows
+
+
+@pytest.mark.parametrize("override, words", [
+    ("time.dt=0", "time.dt must be positive"),
+    ("time.dt=-0.1", "time.dt must be positive"),
+    ("time.final_time=0.001", "time.final_time must be at least one step"),
+    ("mu_i.mu_s=0.3", "mu_i.delta_mu is missing"),
+    ("time.output_every=0", "time.output_every must be a positive integer"),
+])
+def test_bad_time_input_is_one_line_and_status_2(tmp_path, override, words):
+    result = petgran("run", DISCHARGE, "--set", override, "--out", tmp_path / "out", cwd=tmp_path)
+    assert result.returncode == 2
+    (line,) = result.stderr.splitlines()
+    assert words in line, line
+    assert not (tmp_path / "out").exists()
+
+
+def test_mu_of_i_out_of_range_is_an_input_error(tmp_path):
+    sets = ["--set", "mu_i.mu_s=0.32", "--set", "mu_i.delta_mu=0.28", "--set", "mu_i.i0=-0.4", "--set",
+            "mu_i.grain=0.09"]
+    result = petgran("run", DISCHARGE, *sets, "--out", tmp_path / "out", cwd=tmp_path)
+    assert result.returncode == 2 and "i0 > 0" in result.stderr
+
+
+def _history(out):
+    summary = json.loads((out / "summary.json").read_text())
+    return summary, np.array(summary["steps"]["discharge"])
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    cwd = tmp_path_factory.mktemp("whole")
+    result = petgran("run", DISCHARGE, *SHORT, "--out", cwd / "out", cwd=cwd)
+    assert result.returncode == 0, result.stderr
+    return cwd / "out"
+
+
+def test_a_run_writes_its_series_and_step_table(uninterrupted):
+    import meshio
+    summary, rates = _history(uninterrupted)
+    assert summary["time"]["ended"] == "final time" and summary["time"]["steps"] == 8
+    assert len(rates) == 8 and rates[-1] > rates[0] > 0                  # the silo starts to discharge
+    assert set(summary["steps"]) >= {"step", "time", "discharge", "delassus_products", "seconds"}
+    reader = meshio.xdmf.TimeSeriesReader(str(uninterrupted / "series.xdmf"))
+    points, cells = reader.read_points_cells()
+    times = [reader.read_data(k)[0] for k in range(reader.num_steps)]
+    assert times == pytest.approx([0.1, 0.2, 0.3, 0.4])
+    assert not [p for p in uninterrupted.parent.iterdir() if p.name.endswith(".petgran-work")]
+
+
+def test_a_killed_run_restarts_on_the_uninterrupted_trajectory(tmp_path, uninterrupted):
+    out = tmp_path / "out"
+    process = subprocess.Popen([sys.executable, "-m", "petgran.cli", "run", str(DISCHARGE), *SHORT, "--out",
+                                str(out)], cwd=tmp_path, env=subprocess_env(), stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True)
+    checkpoint = tmp_path / ".out.petgran-work" / "checkpoint.npz"
+    deadline = time.time() + 120
+    while time.time() < deadline:                     # kill it once a few steps are checkpointed
+        line = process.stdout.readline()
+        if line.startswith("step     4"):
+            break
+    process.send_signal(signal.SIGKILL)
+    process.communicate()
+    assert checkpoint.exists() and not out.exists()
+    resumed = petgran("run", DISCHARGE, *SHORT, "--out", out, "--restart", cwd=tmp_path)
+    assert resumed.returncode == 0, resumed.stderr
+    _, rates = _history(out)
+    _, whole = _history(uninterrupted)
+    np.testing.assert_array_equal(rates, whole)      # bit for bit: the state is the whole checkpoint
+
+
+def test_a_restart_from_another_case_is_refused(tmp_path):
+    out = tmp_path / "out"
+    work = tmp_path / ".out.petgran-work"
+    code = [sys.executable, "-m", "petgran.cli", "run", str(DISCHARGE), *SHORT, "--out", str(out)]
+    process = subprocess.Popen(code, cwd=tmp_path, env=subprocess_env(), stdout=subprocess.PIPE, text=True)
+    while not process.stdout.readline().startswith("step     2"):
+        pass
+    process.kill()
+    process.communicate()
+    before = sorted(os.listdir(work))
+    other = petgran("run", DISCHARGE, *SHORT, "--set", "rheology.mu=0.4", "--out", out, "--restart", cwd=tmp_path)
+    assert other.returncode == 2 and "from another case" in other.stderr
+    assert sorted(os.listdir(work)) == before and not out.exists()
+
+
+@pytest.mark.parametrize("ranks", [2])
+def test_two_ranks_give_the_serial_discharge(tmp_path, uninterrupted, ranks):
+    result = subprocess.run(["mpiexec", "-n", str(ranks), "--oversubscribe", sys.executable, "-m", "petgran.cli",
+                             "run", str(DISCHARGE), *SHORT, "--out", str(tmp_path / "out"), "--quiet"],
+                            cwd=tmp_path, env=mpiexec_env(), capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    _, parallel = _history(tmp_path / "out")
+    _, serial = _history(uninterrupted)
+    # each step is solved to FB < 1e-2, and the two runs stop at different iterates
+    # (measured: 1.2e-3 relative over the 8 steps), not at the same bits
+    assert np.abs(parallel - serial).max() <= 5e-3 * np.abs(serial).max()
