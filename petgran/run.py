@@ -120,8 +120,8 @@ def run_transient(case, out, quiet=False, restart=False):
         inertial.destroy()
     summary = _summary(case, mesh={"vertices": disc.mesh.p.shape[1], "cells": disc.mesh.t.shape[1],
                                    "velocity_dofs": disc.basis.N, "constraint_points": disc.n_points},
-                       solver={"converged": True, "stopping_test": stats["stopping_test"], "ranks": stats["ranks"],
-                               "inner_method": stats.get("inner_method")},
+                       solver={"converged": True, "stopping_test": inertial.problem.test.describe(),
+                               "ranks": PETSc.COMM_WORLD.getSize()},
                        time={"ended": ended, "steps": state.step, "time": state.time,
                              **_discharge(history, window_steps),
                              "cost_at_the_end": _steady_cost(history, window_steps)},

@@ -18,9 +18,10 @@ from conftest import CASES, mpiexec_env, subprocess_env
 from test_cli import petgran
 
 DISCHARGE = CASES / "silo_discharge.toml"
-# a coarse silo, 8 steps of 0.05, a checkpoint and a snapshot every step
+# a coarse silo, 8 steps of 0.05 solved to FB < 1e-2, a checkpoint every step, a snapshot every other
 SHORT = ["--set", "mesh.h_max=1.0", "--set", "mesh.outlet=2.0", "--set", "time.dt=0.05", "--set",
-         "time.final_time=0.4", "--set", "time.checkpoint_every=1", "--set", "time.output_every=2"]
+         "time.final_time=0.4", "--set", "time.checkpoint_every=1", "--set", "time.output_every=2",
+         "--set", "solver.tol=1e-2"]
 
 
 def test_mu_of_i_limits_and_values():
