@@ -35,22 +35,28 @@ QUICK = ["mesh.h_max=1.0", "time.final_time=1.0", "time.dt=0.05"]
 
 
 def run_one(args, outlet):
-    """One outlet's run (skipped if finished, continued if interrupted); its summary or None."""
+    """One outlet's run (skipped if it finished with the same settings, continued
+    if interrupted); its summary or None."""
     out = os.path.join(args.out, f"D{outlet:g}")
     summary = os.path.join(out, "summary.json")
-    if os.path.exists(summary):
-        with open(summary) as handle:
-            done = json.load(handle)
-        if done.get("solver", {}).get("converged"):
-            return done
-    work = os.path.join(args.out, f".D{outlet:g}.petgran-work")
     sets = [f"mesh.outlet={outlet}", f"rheology.mu={args.mu}", f"rheology.re={args.re}", f"rheology.bi={args.bi}",
             *([f"{k}={v}" for k, v in MU_I.items()] if args.mu_i else []), *(QUICK if args.quick else []),
             *args.set]
+    if os.path.exists(summary):
+        with open(summary) as handle:
+            done = json.load(handle)
+        words = done.get("command_line", [])
+        same = [w for previous, w in zip(words, words[1:]) if previous == "--set"] == sets
+        if done.get("solver", {}).get("converged") and same:       # finished, with these settings
+            return done
+    work = os.path.join(args.out, f".D{outlet:g}.petgran-work")
     command = [sys.executable, "-m", "petgran.cli", "run", CASE, "--out", out, "--quiet",
-               *(["--restart"] if os.path.exists(os.path.join(work, "checkpoint.npz")) else []),
                *[word for s in sets for word in ("--set", s)]]
-    result = subprocess.run(command, capture_output=True, text=True)
+    result = None
+    if os.path.exists(os.path.join(work, "checkpoint.npz")):
+        result = subprocess.run([*command, "--restart"], capture_output=True, text=True)
+    if result is None or result.returncode == 2:          # no checkpoint, or one of other settings
+        result = subprocess.run(command, capture_output=True, text=True)
     print(f"D = {outlet:g}: {(result.stdout + result.stderr).strip().splitlines()[-1]}", flush=True)
     if result.returncode != 0 or not os.path.exists(summary):
         return None
