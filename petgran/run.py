@@ -6,7 +6,7 @@ import time
 import numpy as np
 from petsc4py import PETSc
 
-from .errors import ConvergenceError
+from .errors import ConvergenceError, InputError
 from .fem import postprocess, reference
 from .io import checkpoint, output
 from .problems.creeping import solve_creeping
@@ -73,12 +73,19 @@ def run_transient(case, out, quiet=False, restart=False):
     steady or its final time (§5); checkpoints beside ``out`` allow
     ``restart``.  Writes the final fields, the time series and the summary;
     returns the summary."""
-    rank = PETSc.COMM_WORLD.getRank()
+    comm = PETSc.COMM_WORLD.tompi4py()
+    rank = comm.rank
     control = case["time"]
     work = checkpoint.work_directory(out)
-    if rank == 0:
-        checkpoint.start(work, case, restart)
-    PETSc.COMM_WORLD.tompi4py().barrier()
+    refused = None
+    if rank == 0:                                 # rank 0 owns the files; every rank hears a refusal
+        try:
+            checkpoint.start(work, case, restart)
+        except InputError as err:
+            refused = str(err)
+    refused = comm.bcast(refused)
+    if refused:
+        raise InputError(refused)
     start = time.perf_counter()
     inertial = InertialProblem(case)
     disc, dt = inertial.disc, inertial.dt

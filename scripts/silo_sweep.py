@@ -137,7 +137,8 @@ def plot(args, outlets, rates, fit, free, rheology):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default="out/silo")
-    parser.add_argument("--outlets", type=float, nargs="+", default=[0.5, 0.75, 1.0, 1.25, 1.5, 2.0])
+    parser.add_argument("--outlets", type=float, nargs="+", help="outlet widths D/L (default 0.5 0.75 1 1.25 "
+                        "1.5 2; --quick: 1 1.5 2)")
     parser.add_argument("--mu", type=float, default=0.5)
     parser.add_argument("--re", type=float, default=100.0)
     parser.add_argument("--bi", type=float, default=0.0)
@@ -146,6 +147,7 @@ def main():
     parser.add_argument("--quick", action="store_true", help="coarse mesh, one time unit (tests)")
     parser.add_argument("--set", action="append", default=[], help="a case override for every run")
     args = parser.parse_args()
+    args.outlets = args.outlets or ([1.0, 1.5, 2.0] if args.quick else [0.5, 0.75, 1.0, 1.25, 1.5, 2.0])
     if len(args.outlets) < 3:
         parser.error("the fit needs at least 3 outlets")
     os.makedirs(args.out, exist_ok=True)

@@ -113,8 +113,7 @@ def test_linear_solvers_compare_the_velocity_solvers_on_one_solve(tmp_path):
 def test_silo_sweep_quick_fits_and_resumes(tmp_path):
     """make case-silo SILO=--quick: three coarse, short runs, the fits, the
     table and the plot; a rerun skips the finished runs."""
-    command = [sys.executable, "scripts/silo_sweep.py", "--out", str(tmp_path), "--quick", "--outlets", "1",
-               "1.5", "2"]
+    command = [sys.executable, "scripts/silo_sweep.py", "--out", str(tmp_path), "--quick"]     # make case-silo SILO=--quick
     first = subprocess.run(command, cwd=ROOT, env=subprocess_env(), capture_output=True, text=True, timeout=600)
     assert first.returncode == 0, first.stderr
     result = json.loads((tmp_path / "silo_sweep.json").read_text())

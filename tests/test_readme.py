@@ -1,7 +1,7 @@
 """Every command the README shows for running cases works as written, with
 the defaults (the ``sh`` blocks' lines that start with ``.venv/bin/petgran``,
-``mpiexec`` or ``make case-``).  Batches longer than a test (``make
-case-silo`` without ``--quick``, ``make bench-…``) are not run here."""
+``mpiexec`` or ``make case-``).  The silo batch (``make case-silo``) is
+run by tests/test_bench.py in its quick mode, the benchmarks not at all."""
 import pathlib
 import re
 import shlex
@@ -21,7 +21,7 @@ def readme_commands():
     for block in re.findall(r"```sh\n(.*?)```", text, flags=re.S):
         for line in block.replace("\\\n", " ").splitlines():
             line = line.split("  #")[0].strip()
-            if line.startswith(RUNNABLE) and (not line.startswith("make case-silo") or "--quick" in line):
+            if line.startswith(RUNNABLE) and not line.startswith("make case-silo"):
                 commands.append(line)
     return commands
 
@@ -29,6 +29,7 @@ def readme_commands():
 def test_the_readme_shows_runnable_commands():
     commands = readme_commands()
     assert any(c.startswith("mpiexec") for c in commands) and any(c.startswith("make case-") for c in commands)
+    assert "make case-silo SILO=--quick" in (ROOT / "README.md").read_text()      # tests/test_bench.py runs it
 
 
 @pytest.mark.parametrize("command", readme_commands())
