@@ -113,8 +113,12 @@ def test_stale_staging_of_a_dead_process_is_removed(tmp_path):
 
 
 def _interrupt(command, tmp_path, delay):
-    process = subprocess.Popen(command, cwd=tmp_path, env=mpiexec_env(), stdout=subprocess.PIPE,
-                               stderr=subprocess.PIPE, text=True, start_new_session=True)
+    """SIGINT ``delay`` seconds after the solve began (its first monitor line):
+    a signal during numba's compilation or the factorisation waits for them."""
+    process = subprocess.Popen([*command, "-petgran_monitor"], cwd=tmp_path, env=mpiexec_env(),
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    first = process.stdout.readline()
+    assert "petgran fixed point" in first, first
     time.sleep(delay)
     process.send_signal(signal.SIGINT)
     stdout, stderr = process.communicate(timeout=60)
@@ -122,11 +126,11 @@ def _interrupt(command, tmp_path, delay):
 
 
 def test_ctrl_c_ends_cleanly(tmp_path):
-    """SIGINT during the solve of a 10403-vertex silo: exit 130, one line, no
+    """SIGINT during the solve of silo Mesh 4: exit 130, one line, no
     traceback, no PETSc SEGV, nothing written."""
     out = tmp_path / "out"
     status, stdout, stderr = _interrupt([sys.executable, "-m", "petgran.cli", "run", str(SILO), "--set",
-                                         "mesh.vertices=10403", "--out", str(out)], tmp_path, 4.0)
+                                         "mesh.vertices=41509", "--out", str(out)], tmp_path, 1.0)
     assert status == 130, stderr
     assert stderr.splitlines() == ["petgran: interrupted: SIGINT; nothing written"]
     assert "SEGV" not in stdout + stderr and "Traceback" not in stdout + stderr
@@ -135,8 +139,8 @@ def test_ctrl_c_ends_cleanly(tmp_path):
 
 def test_ctrl_c_under_mpiexec_is_one_line(tmp_path):
     mpiexec = ["mpiexec", "-n", "2", "--oversubscribe", sys.executable, "-m", "petgran.cli"]
-    status, stdout, stderr = _interrupt([*mpiexec, "run", str(SILO), "--set", "mesh.vertices=10403", "--out",
-                                         str(tmp_path / "out")], tmp_path, 6.0)
+    status, stdout, stderr = _interrupt([*mpiexec, "run", str(SILO), "--set", "mesh.vertices=41509", "--out",
+                                         str(tmp_path / "out")], tmp_path, 1.0)
     assert status != 0
     lines = [line for line in stderr.splitlines() if line.startswith("petgran:")]
     assert len(lines) == 1 and lines[0].startswith("petgran: interrupted:"), stderr
