@@ -9,7 +9,7 @@ DEBIAN_PACKAGES := python3-petsc4py python3-mpi4py python3-h5py python3-venv pyt
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 OUT ?= out
 
-.PHONY: setup test test-serial test-mpi case-poiseuille case-silo convergence bench-table2 bench-fig15 bench-robustness bench-linear clean
+.PHONY: setup test test-serial test-mpi case-poiseuille case-silo case-silo-contrast case-silo-fields bench-inertial convergence bench-table2 bench-fig15 bench-robustness bench-linear clean
 
 setup: $(VENV)/.installed
 
@@ -42,6 +42,22 @@ case-poiseuille: setup
 # Beverloo fits, the table and the plot in $(OUT)/silo.  SILO="--mu 0.4", "--mu-i", "--outlets 0.5 1 2", "--quick"
 case-silo: setup
 	$(PY) scripts/silo_sweep.py --out $(OUT)/silo $(SILO)
+
+# Fig. 9's remark: the default batch beside a Newtonian (mu 0) and a Bingham (mu 0, Bi 0.1) one, on
+# log-log axes with free-exponent fits, in $(OUT)/silo_contrast (reuses finished runs of $(OUT)/silo)
+case-silo-contrast: setup
+	$(PY) scripts/silo_sweep.py --out $(OUT)/silo
+	$(PY) scripts/silo_sweep.py --out $(OUT)/silo_newtonian --mu 0
+	$(PY) scripts/silo_sweep.py --out $(OUT)/silo_bingham --mu 0 --bi 0.1
+	$(PY) scripts/silo_contrast.py --out $(OUT)/silo_contrast $(OUT)/silo $(OUT)/silo_newtonian $(OUT)/silo_bingham
+
+# App. B (Fig. 16-18): creeping against inertial fields, mu 0.3, Re 100, in $(OUT)/silo_fields
+case-silo-fields: setup
+	$(PY) scripts/silo_fields.py --out $(OUT)/silo_fields
+
+# The inner path and the per-step tolerance of an inertial step (bench/inertial_step.md)
+bench-inertial: setup
+	$(PY) scripts/inertial_step.py --out bench
 
 convergence: setup
 	$(PY) scripts/convergence.py --out bench

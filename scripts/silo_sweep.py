@@ -41,7 +41,8 @@ def run_one(args, outlet):
     summary = os.path.join(out, "summary.json")
     sets = [f"mesh.outlet={outlet}", f"rheology.mu={args.mu}", f"rheology.re={args.re}", f"rheology.bi={args.bi}",
             *([f"{k}={v}" for k, v in MU_I.items()] if args.mu_i else []), *(QUICK if args.quick else []),
-            *args.set]
+            # mu = 0 (Newtonian, Bingham): no FB residual, the case's tolerance on Alart-Curnier's
+            *(["solver.residual=alart_curnier"] if args.mu == 0 and not args.mu_i else []), *args.set]
     if os.path.exists(summary):
         with open(summary) as handle:
             done = json.load(handle)
@@ -80,11 +81,18 @@ def free_exponent_fit(outlets, rates, start):
     return c, k, n
 
 
+def misfit(outlets, rates, c, k, n=1.5):
+    """The fit's RMS relative misfit over the outlets."""
+    model = c * np.maximum(np.asarray(outlets) - k * GRAIN, 0.0) ** n
+    return float(np.sqrt(np.mean((model / np.asarray(rates) - 1.0) ** 2)))
+
+
 def write(args, rows, seconds):
     outlets = [r["outlet"] for r in rows]
     rates = [r["discharge"] for r in rows]
     c, k = beverloo_fit(outlets, rates)
     c_n, k_n, n = free_exponent_fit(outlets, rates, (c, k)) if len(rows) >= 4 else (np.nan, np.nan, np.nan)
+    misfits = misfit(outlets, rates, c, k), misfit(outlets, rates, c_n, k_n, n) if np.isfinite(n) else np.nan
     rheology = "mu(I) (mu_s 0.32, delta_mu 0.28, I0 0.4)" if args.mu_i else f"mu = {args.mu:g}"
     paper = PAPER_MU_I if args.mu_i else {"paper": PAPER.get((args.re, args.bi), {}).get(args.mu, (np.nan,) * 2)}
     from petgran.io.output import machine
@@ -101,18 +109,59 @@ def write(args, rows, seconds):
                      f"{cost['mean_delassus_products']:.1f} / {cost['max_delassus_products']} | "
                      f"{cost['mean_seconds']:.3f} | {r['vertices']} |")
     lines += ["", "Beverloo fits, k in grain diameters (L = 11.2 d_p), beside the paper's (Table 1 layout):", "",
-              "| | C | k | exponent |", "|---|---|---|---|",
-              f"| petgran, exponent 3/2 | {c:.3f} | {k:.2f} | 1.5 |",
-              f"| petgran, free exponent | {c_n:.3f} | {k_n:.2f} | {n:.3f} |"]
-    lines += [f"| {name} | {pc:.2f} | {pk:.2f} | 1.5 |" for name, (pc, pk) in paper.items()]
+              "| | C | k | exponent | RMS relative misfit |", "|---|---|---|---|---|",
+              f"| petgran, exponent 3/2 | {c:.3f} | {k:.2f} | 1.5 | {misfits[0]:.2%} |",
+              f"| petgran, free exponent | {c_n:.3f} | {k_n:.2f} | {n:.3f} | {misfits[1]:.2%} |"]
+    lines += [f"| {name} | {pc:.2f} | {pk:.2f} | 1.5 | |" for name, (pc, pk) in paper.items()]
     with open(os.path.join(args.out, "silo_sweep.md"), "w") as handle:
         handle.write("\n".join(lines) + "\n")
     with open(os.path.join(args.out, "silo_sweep.json"), "w") as handle:
         json.dump({"command": sys.argv, "machine": info, "seconds": seconds, "rows": rows,
-                   "fit": {"C": c, "k": k}, "free_fit": {"C": c_n, "k": k_n, "exponent": n},
+                   "fit": {"C": c, "k": k, "misfit": misfits[0]},
+                   "free_fit": {"C": c_n, "k": k_n, "exponent": n, "misfit": misfits[1]},
                    "paper": paper}, handle, indent=2)
     plot(args, outlets, rates, (c, k), (c_n, k_n, n), rheology)
+    if args.mu_i and 1.0 in outlets:
+        lines += ["", "Velocity profiles of the D̃ = 1 run (D = 11.2 d_p, Staron et al. 2014's silo): "
+                  "[fig11.png](fig11.png)", "", profiles(os.path.join(args.out, "D1"), os.path.join(args.out, "fig11.png"))]
+        with open(os.path.join(args.out, "silo_sweep.md"), "w") as handle:
+            handle.write("\n".join(lines) + "\n")
     print("\n".join(lines[-6:]))
+
+
+def profiles(run, path):
+    """Fig. 11: the velocity of a run along the silo's axis (x = 0: −u_y
+    against height) and across the outlet (y = 0: −u_y against x, the whole
+    outlet by symmetry), interpolated linearly from the written vertex
+    velocities; a line on their maxima."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import meshio
+    from matplotlib.tri import LinearTriInterpolator, Triangulation
+    mesh = meshio.read(os.path.join(run, "fields.xdmf"))
+    x, y = mesh.points[:, 0], mesh.points[:, 1]
+    tri = Triangulation(x, y, mesh.cells_dict["triangle"])
+    down = LinearTriInterpolator(tri, -mesh.point_data["velocity"][:, 1])
+    heights = np.linspace(y.min(), y.max(), 200)
+    with open(os.path.join(run, "summary.json")) as handle:
+        half = 0.5 * float(json.load(handle)["case"]["mesh"]["outlet"])
+    across = np.linspace(-half, half, 101)
+    axis_speed = np.ma.filled(down(np.zeros_like(heights), heights), np.nan)
+    outlet_speed = np.ma.filled(down(np.abs(across), np.zeros_like(across)), np.nan)
+    fig, (left, right) = plt.subplots(1, 2, figsize=(9, 3.8))
+    left.plot(heights, axis_speed)
+    left.set(xlabel="height y / L (x = 0, the axis)", ylabel="-u_y", title="vertical section")
+    right.plot(across, outlet_speed)
+    right.set(xlabel="x / L (y = 0, the outlet)", ylabel="-u_y", title="horizontal section")
+    for ax in (left, right):
+        ax.grid(alpha=0.3)
+    fig.suptitle("Fig. 11: mu(I) silo, D = 11.2 d_p, velocity profiles")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return (f"The largest downward speed on the axis is {np.nanmax(axis_speed):.3f} at y = "
+            f"{heights[np.nanargmax(axis_speed)]:.2f}; at the outlet's centre it is {outlet_speed[50]:.3f}.")
 
 
 def plot(args, outlets, rates, fit, free, rheology):

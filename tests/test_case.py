@@ -120,6 +120,7 @@ BAD_OVERRIDES = {
     "zero re": (["rheology.re=0"], "re"),
     "negative re": (["rheology.re=-2"], "re"),
     "nan re": (["rheology.re=nan"], "re"),
+    "1/Re = 0 without inertia": (["rheology.re=inf"], "needs inertia"),
     "negative bulk": (["rheology.bulk=-1"], "bulk"),
     "non-numeric bi": (['rheology.bi="high"'], "bi"),
     "boolean mu": (["rheology.mu=true"], "mu"),

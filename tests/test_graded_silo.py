@@ -6,16 +6,22 @@ from skfem import Basis, ElementTriP3, Functional
 from petgran.errors import InputError
 from petgran.meshes.graded_silo import graded_silo
 
-WIDTH, HEIGHT, EXTENSION = 8.0, 8.0, 0.5
-OUTLETS = (0.5, 2.0)
+WIDTH, HEIGHT = 8.0, 8.0
+# (outlet, extension): extended below as in App. B, or the opening in the floor itself
+SILOS = ((0.5, 0.5), (2.0, 0.5), (0.5, 0.0))
 H_MAX = 0.5
 
 
-@pytest.fixture(scope="module", params=OUTLETS)
-def case(request):
+@pytest.fixture(scope="module", params=SILOS, ids=lambda s: f"D{s[0]:g}-extension{s[1]:g}")
+def silo(request):
     pytest.importorskip("gmsh")
-    outlet = request.param
-    return outlet, graded_silo(WIDTH, HEIGHT, outlet, EXTENSION, h_min=outlet / 10, h_max=H_MAX)
+    outlet, extension = request.param
+    return outlet, extension, graded_silo(WIDTH, HEIGHT, outlet, extension, h_min=outlet / 10, h_max=H_MAX)
+
+
+@pytest.fixture
+def case(silo):
+    return silo[0], silo[2]
 
 
 def _signed_areas(mesh):
@@ -24,8 +30,8 @@ def _signed_areas(mesh):
     return 0.5 * (e1[0] * e2[1] - e1[1] * e2[0])
 
 
-def test_named_boundaries_cover_the_boundary_once(case):
-    outlet, mesh = case
+def test_named_boundaries_cover_the_boundary_once(silo):
+    outlet, extension, mesh = silo
     assert set(mesh.boundaries) == {"axis", "wall", "top", "outlet"}
     named = np.concatenate(list(mesh.boundaries.values()))
     assert np.array_equal(np.sort(named), np.sort(mesh.boundary_facets()))
@@ -36,16 +42,16 @@ def test_named_boundaries_cover_the_boundary_once(case):
         "axis": np.abs(x) < tol,
         "wall": ((np.abs(y) < tol) & (x > half)) | (np.abs(x - WIDTH) < tol),
         "top": np.abs(y - HEIGHT) < tol,
-        "outlet": (np.abs(y + EXTENSION) < tol) | ((np.abs(x - half) < tol) & (y < 0)),
+        "outlet": ((np.abs(y + extension) < tol) & (x < half)) | ((np.abs(x - half) < tol) & (y < 0)),
     }
     for name, facets in mesh.boundaries.items():
         assert where[name][facets].all(), name
 
 
-def test_area_and_vertices(case):
-    outlet, mesh = case
+def test_area_and_vertices(silo):
+    outlet, extension, mesh = silo
     areas = _signed_areas(mesh)
-    exact = WIDTH * HEIGHT + outlet / 2 * EXTENSION
+    exact = WIDTH * HEIGHT + outlet / 2 * extension
     assert abs(np.abs(areas).sum() - exact) <= 1e-12 * exact
     assert np.abs(areas).min() > 0.1 * (outlet / 10) ** 2
     assert np.array_equal(np.unique(mesh.t), np.arange(mesh.nvertices))       # no orphan
@@ -104,7 +110,7 @@ def test_reproducible_and_caller_session_kept():
     {"h_max": -0.5},
     {"outlet": 0.5, "h_min": 0.4},
     {"h_max": 9.0},
-    {"extension": 0.0},
+    {"extension": -0.1},
     {"grading": 0.0},
     {"radius": -1.0},
     {"width": float("nan")},

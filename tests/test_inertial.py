@@ -96,6 +96,19 @@ def test_a_run_writes_its_series_and_step_table(uninterrupted):
     assert not [p for p in uninterrupted.parent.iterdir() if p.name.endswith(".petgran-work")]
 
 
+def test_a_purely_plastic_run_has_no_viscosity_to_slow_it(tmp_path, uninterrupted):
+    """1/Re = 0 (Remark 2): A is the mass term alone, the law's metric |e|/Δt.
+    Without the viscous stress the silo discharges faster than at Re = 100,
+    by little (2/Re = 0.02): measured 3.2 % at t = 0.4."""
+    result = petgran("run", DISCHARGE, *SHORT, "--set", "rheology.re=inf", "--out", tmp_path / "out", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    summary, rates = _history(tmp_path / "out")
+    _, viscous = _history(uninterrupted)
+    assert summary["case"]["rheology"]["re"] == "inf"          # strict JSON
+    assert np.isfinite(rates).all() and rates[-1] > rates[0] > 0
+    assert viscous[-1] < rates[-1] < 1.1 * viscous[-1]
+
+
 def test_a_killed_run_restarts_on_the_uninterrupted_trajectory(tmp_path, uninterrupted):
     out = tmp_path / "out"
     process = subprocess.Popen([sys.executable, "-m", "petgran.cli", "run", str(DISCHARGE), *SHORT, "--out",
@@ -140,6 +153,7 @@ def test_two_ranks_give_the_serial_discharge(tmp_path, uninterrupted, ranks):
     assert result.returncode == 0, result.stderr
     _, parallel = _history(tmp_path / "out")
     _, serial = _history(uninterrupted)
-    # each step is solved to FB < 1e-2, and the two runs stop at different iterates
-    # (measured: 1.2e-3 relative over the 8 steps), not at the same bits
+    # each step is solved to FB < 1e-2; measured 5e-11 relative over the 8 steps (the folded ADMM
+    # took the same path on both), but two runs may stop a step at different iterates: the bound
+    # is the solver's (8e-5 relative where they did, at FB < 3e-3; 7e-3 for APGD's Cadoux loop)
     assert np.abs(parallel - serial).max() <= 5e-3 * np.abs(serial).max()

@@ -7,7 +7,7 @@ Dirichlet components; ``traction``, ``pressure``: surface forces; a mesh
 boundary not listed is traction-free), ``[reference]`` (``kind``: a closed
 form to measure errors against), ``[time]`` (``dt``, ``final_time``,
 ``steady_window``, ``steady_tol``, ``output_every``, ``checkpoint_every``:
-an inertial run, §5), ``[mu_i]`` (``mu_s``, ``delta_mu``, ``i0``,
+an inertial run, §5, where ``re = inf`` is allowed: 1/Re = 0), ``[mu_i]`` (``mu_s``, ``delta_mu``, ``i0``,
 ``grain`` = d_p/L: the μ(I) rheology, §6.2.2) and ``[solver]`` (``tol``, ``residual``,
 ``max_it``: the stopping test, and ``options``: raw PETSc options; the
 command line overrides both).  ``--set table.key=value``
@@ -95,8 +95,13 @@ def validate(case):
     if element not in ELEMENT_PAIRS:
         raise InputError(f"unknown element pair {element!r}; known pairs: {', '.join(ELEMENT_PAIRS)}")
     rheo = full["rheology"]
+    purely_plastic = rheo.get("re") == math.inf          # 1/Re = 0 (Remark 2)
+    if purely_plastic and "time" not in full:
+        raise InputError("rheology.re = inf (1/Re = 0, purely plastic: Remark 2) needs inertia, a [time] "
+                         "table: without the viscous term a creeping flow has no unique velocity")
     for key in rheo:
-        rheo[key] = _number(rheo, key, "rheology.")
+        if not (key == "re" and purely_plastic):
+            rheo[key] = _number(rheo, key, "rheology.")
     if rheo["mu"] < 0:
         raise InputError(f"friction coefficient rheology.mu must be non-negative, got {rheo['mu']}")
     if rheo["bi"] < 0:

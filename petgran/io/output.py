@@ -9,6 +9,7 @@ under the name the user asked for.  Staging directories left by a killed
 run (their process gone) are removed by the next run into the same parent.
 """
 import json
+import math
 import os
 import platform
 import shutil
@@ -46,7 +47,9 @@ def _jsonable(value):
     if isinstance(value, (list, tuple)):
         return [_jsonable(v) for v in value]
     if isinstance(value, (np.floating, np.integer)):
-        return value.item()
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)           # "inf", "nan": strict JSON has no such numbers
     return value
 
 

@@ -98,9 +98,28 @@ class Delassus:
 
 
 def delassus_operator(H, ksp):
-    """W as a PETSc MatShell with a :class:`Delassus` context."""
+    """W as a PETSc MatShell with a :class:`Delassus` context (any SPD
+    operator in place of A: the KSP's)."""
     context = Delassus(H, ksp)
     rows = H.getSizes()[0]
     W = PETSc.Mat().createPython((rows, rows), context=context, comm=H.getComm())
     W.setUp()
     return W, context
+
+
+def stiffened_delassus(A, H, xi, sigma):
+    """V = H B⁻¹ Hᵀ with B = A + Hᵀ(Ξ/σ)H (ξ: a stress Vec of the ξ_q per
+    component), a MatShell over a second factorisation made once: by
+    Woodbury, (W + σΞ⁻¹)⁻¹ = (Ξ − ΞVΞ/σ)/σ, ADMM's λ-step for any A
+    (:mod:`..solvers.inner.admm`).  B has A's sparsity (H couples the dofs
+    of one cell) and is factorised like A."""
+    scaled = H.copy()
+    scaled.diagonalScale(L=xi)
+    HtXH = H.transposeMatMult(scaled)
+    B = A.copy()
+    B.axpy(1.0 / sigma, HtXH, structure=PETSc.Mat.Structure.DIFFERENT_NONZERO_PATTERN)
+    for mat in (scaled, HtXH):
+        mat.destroy()
+    ksp = velocity_solver(B)
+    B.destroy()                  # the KSP keeps its reference
+    return delassus_operator(H, ksp)

@@ -49,16 +49,16 @@ def _validated(width, height, outlet, extension, h_min, h_max, radius, grading):
     h_min = outlet / 10 if h_min is None else h_min
     radius = outlet if radius is None else radius
     for name, value in {**given, "h_min": h_min, "radius": radius}.items():
-        if value < 0 or (value == 0 and name != "radius"):
-            wanted = "non-negative" if name == "radius" else "positive"
+        if value < 0 or (value == 0 and name not in ("radius", "extension")):
+            wanted = "non-negative" if name in ("radius", "extension") else "positive"
             raise InputError(f"graded silo {name} must be {wanted}, got {value}")
     if outlet / 2 >= width:
         raise InputError(f"graded silo needs outlet/2 < width, got outlet = {outlet}, width = {width}")
     if h_min > h_max:
         raise InputError(f"graded silo needs h_min <= h_max, got h_min = {h_min}, h_max = {h_max}")
-    if h_min > min(outlet / 2, extension):
+    if h_min > outlet / 2 or (extension > 0 and h_min > extension):
         raise InputError(f"graded silo h_min = {h_min} does not resolve the outlet: it must not exceed "
-                         f"outlet/2 = {outlet / 2} nor extension = {extension}")
+                         f"outlet/2 = {outlet / 2} nor a non-zero extension ({extension})")
     if h_max > min(width, height):
         raise InputError(f"graded silo h_max = {h_max} is larger than the silo ({width} x {height})")
     return h_min, radius
@@ -70,7 +70,8 @@ def graded_silo(width: float = 8.0, height: float = 8.0, outlet: float = 1.0, ex
     ``outlet`` (x <= outlet/2 on the half-silo) extended below by
     ``extension``, and the boundaries of :func:`petgran.meshes.generators.silo`:
     ``axis`` (x = 0), ``wall`` (floor and side wall), ``top`` (free surface)
-    and ``outlet`` (bottom and side of the extension).
+    and ``outlet`` (bottom and side of the extension; with ``extension = 0``
+    the opening in the floor itself).
 
     The mesh size is ``h_min`` (default outlet/10) within ``radius`` (default
     ``outlet``) of the outlet opening and in the extension, then
@@ -105,11 +106,16 @@ def graded_silo(width: float = 8.0, height: float = 8.0, outlet: float = 1.0, ex
         geo = gmsh.model.geo
         corners = [(0.0, -extension), (half, -extension), (half, 0.0), (width, 0.0),
                    (width, height), (0.0, height)]
+        extended = extension > 0
+        if not extended:
+            del corners[1]                        # the opening is the floor's first segment
         points = [geo.addPoint(x, y, 0.0) for x, y in corners]
         lines = [geo.addLine(a, b) for a, b in zip(points, points[1:] + points[:1])]
         surface = geo.addPlaneSurface([geo.addCurveLoop(lines)])
         geo.synchronize()
-        groups = {"outlet": lines[0:2], "wall": lines[2:4], "top": lines[4:5], "axis": lines[5:6]}
+        opening = 2 if extended else 1
+        groups = {"outlet": lines[:opening], "wall": lines[opening:opening + 2],
+                  "top": lines[opening + 2:opening + 3], "axis": lines[opening + 3:]}
         gmsh.model.mesh.setSizeCallback(size)
         gmsh.model.mesh.generate(2)
 

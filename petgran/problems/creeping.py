@@ -12,6 +12,7 @@ of a case.
 """
 import time
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 from petsc4py import PETSc
@@ -19,7 +20,7 @@ from petsc4py import PETSc
 from .. import meshes, options
 from ..errors import InputError
 from ..fem import assembly, dirichlet
-from ..linalg.delassus import delassus_operator, solve, velocity_solver
+from ..linalg.delassus import delassus_operator, solve, stiffened_delassus, velocity_solver
 from ..linalg.layout import Layout, compile_kernels
 from ..rheology import kernels
 from ..rheology.law import Law
@@ -92,13 +93,19 @@ class CreepingProblem:
             self.W, self.delassus = delassus_operator(self.H, self.ksp)
             self.law = Law(rheology["mu"], rheology["bi"], self.layout.local_points(disc.point_weights),
                            self.layout.local_points(scale) if np.ndim(scale) else scale, self.comm)
-            self.tao, self.inner = inner_solver(self.W, self.law, self.comm, fold=False)
+            self.tao, self.inner = inner_solver(self.W, self.law, self.comm, fold=False,
+                                                stiffened=partial(stiffened_delassus, self.A, self.H))
             self.cadoux = CadouxSolver(self.W, self.law, self.tao, self.inner,
                                        self.layout.vector(np.zeros(H.shape[0]), "stress"))
             self.test = self.cadoux.test
-            self.setup_products = self.delassus.products
-            self.setup_ksp_iterations = self.delassus.ksp_iterations
+            self.setup_products, self.setup_ksp_iterations = self._counts()
         self.setup_seconds = time.perf_counter() - start
+
+    def _counts(self):
+        """Delassus products and their KSP iterations so far: W's and those
+        of ADMM's stiffened operator V (one V product costs one W product)."""
+        counters = [self.delassus] + ([self.inner.V_context] if self.inner.V_context else [])
+        return sum(c.products for c in counters), sum(c.ksp_iterations for c in counters)
 
     def set_friction(self, mu):
         """μ per constraint point (scikit-fem order, replicated): a new law, the same A."""
@@ -116,7 +123,7 @@ class CreepingProblem:
             return self._interior_point(l, k)
         layout = self.layout
         start = time.perf_counter()
-        products, ksp_before = self.delassus.products, self.delassus.ksp_iterations
+        products, ksp_before = self._counts()
         l_p, k_p = layout.vector(l, "velocity"), layout.vector(k, "stress")
         u = self.A.createVecs()[0]
         ksp_its = solve(self.ksp, l_p, u)            # w = H A⁻¹ l + k  (36)
@@ -143,8 +150,8 @@ class CreepingProblem:
         statistics.update(solver="projected_gradient", inner_method=inner.method,
                           inner_fold_method=inner.fold_method if inner.fold_iterations is not None else None,
                           inner_fold_iterations=inner.fold_iterations, inner_fold_reason=inner.fold_reason,
-                          delassus_products=self.delassus.products - products,
-                          ksp_iterations=ksp_its + self.delassus.ksp_iterations - ksp_before,
+                          delassus_products=self._counts()[0] - products,
+                          ksp_iterations=ksp_its + self._counts()[1] - ksp_before,
                           ksp_type=ksp.getType(), pc_type=ksp.getPC().getType(), ranks=self.comm.getSize(),
                           seconds=time.perf_counter() - start)
         return velocity, stress, strain, statistics
@@ -177,7 +184,8 @@ class CreepingProblem:
 
     def destroy(self):
         if self.kind != "interior_point":
-            for obj in (self.tao, self.W, self.ksp, self.A, self.H):
+            stiffened = (self.inner.V, self.inner.V_context.ksp) if self.inner.V else ()
+            for obj in (self.tao, self.W, self.ksp, *stiffened, self.A, self.H):
                 obj.destroy()
 
 

@@ -3,8 +3,9 @@
 Every step solves the problem of §4 with a(u, v) += (1/Δt)∫u·v and
 l(v) += (1/Δt)∫(u^k∘X^k)·v, X^k(x) = x − Δt u^k(x) (§5.2,
 :mod:`..fem.characteristics`).  Δt is fixed, so A, its factorisation and the
-Delassus operator are set up once (:class:`.creeping.CreepingProblem`); a
-step changes the load (and, with μ(I), the law) and starts from the previous
+Delassus operator are set up once (:class:`.creeping.CreepingProblem`,
+with a second factorisation of A + Hᵀ(Ξ/σ)H for ADMM's λ-step); a step
+changes the load (and, with μ(I), the law) and starts from the previous
 step's λ.  μ(I) (§6.2.2, :mod:`..rheology.mu_of_i`) is evaluated explicitly
 at the constraint points from the previous step's γ and λ.
 
@@ -24,8 +25,11 @@ from ..rheology.mu_of_i import MuOfI
 from .creeping import CreepingProblem
 
 # A step starts from the previous step's λ: the secant prediction of the Cadoux loop
-# blew up there (silo D = 1, step 34: FB 2e-2 to 3e6 in ten iterations; bench/README.md)
-STEP_DEFAULTS = {"petgran_warm_start": "previous"}
+# blew up there (silo D = 1, step 34: FB 2e-2 to 3e6 in ten iterations); the folded
+# ADMM's λ-step goes through B = A + Hᵀ(Ξ/σ)H, at σ = 1.5 in the step's metric
+# (bench/inertial_step.md: 22 products per step against 0.3's 83 and APGD's 334)
+STEP_DEFAULTS = {"petgran_warm_start": "previous", "petgran_inner_admm_penalty": "1.5",
+                 "petgran_inner_method": "admm"}
 STEP_COLUMNS = ("step", "time", "discharge", "delassus_products", "fixed_point_iterations", "residual",
                 "seconds")
 

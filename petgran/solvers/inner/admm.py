@@ -8,12 +8,17 @@ When A = HᵀΞH on the free velocities (P2-P1d or P3-P2d, bulk 1, no inertia:
 the strain rates of the velocity space are stresses, and the viscous form
 is Σ_q ξ_q‖γ_q‖²), ΞW is a projection (WΞW = W) and the λ-step is one
 product: (W + σΞ⁻¹)⁻¹ = (Ξ − ΞWΞ/(1 + σ))/σ.  The context checks it at
-set-up on one vector (two products).  From y = −Ξg/σ the first λ-step needs
-no product (Wt = (1 + σ)Wζ, and λ⁺ = ζ).  Folding, the state (ζ + y, Wλ⁺)
+set-up on one vector (two products).  Otherwise (inertia: A = HᵀΞH + M/Δt
+in the step's metric) the λ-step is one product with V = H B⁻¹ Hᵀ, B = A +
+Hᵀ(Ξ/σ)H factorised once (Woodbury: (W + σΞ⁻¹)⁻¹ = (Ξ − ΞVΞ/σ)/σ).
+Either way it is written λ⁺ = (t − ΞWλ⁺)/σ with Wλ⁺ = Wt/(1 + σ) or Vt/σ.
+From y = −Ξg/σ the first λ-step needs no product (λ⁺ = ζ).  Folding, the state (ζ + y, Wλ⁺)
 is Anderson-mixed (:class:`..anderson.ADMMAnderson`; in the Cadoux loop the
 mixing costs more, bench/README.md).  The residual and the outer test use
-the free gradient of λ⁺, Wλ⁺ + c; an outer test passed that way is confirmed
-with the product Wζ, and the solve ends with the exact Wζ.
+the free gradient of λ⁺, Wλ⁺ + c; an inner or outer test passed that way is
+confirmed with the product Wζ (ζ, not λ⁺, is returned: a Cadoux loop fed
+unconfirmed solves stagnated, bench/inertial_step.md), and the solve ends
+with the exact Wζ.
 """
 from ... import options
 from ...errors import InputError
@@ -50,7 +55,7 @@ class ADMM:
         zeta, Wzeta, v = tao.getSolution(), ctx.Wlam, ctx.work
         gatol, max_it = tao.getTolerances()[0], tao.getMaximumIterations()
         sigma, alpha = self.penalty, self.alpha
-        c, g, y, t, Wt, Wlp = (v[name] for name in ("c", "g", "y", "x", "Wd", "Wy"))
+        c, g, y, t, Wlp = (v[name] for name in ("c", "g", "y", "x", "Wy"))
         xi, lp = v["xi"].array, v["d"].array
         ctx.linear_term(Wzeta, c)
         g.waxpy(1.0, Wzeta, c)
@@ -63,6 +68,11 @@ class ADMM:
             mixing = ADMMAnderson(self.anderson, xi, zeta.array + y.array, Wzeta.array, ctx.law.comm)
         for it in range(max_it + 1):
             residual = ctx.law.inner_residual(zeta, g)
+            if residual <= gatol and not exact:      # g is λ⁺'s gradient: confirmed at ζ
+                ctx.W.mult(zeta, Wzeta)
+                exact = True
+                g.waxpy(1.0, Wzeta, c)
+                residual = ctx.law.inner_residual(zeta, g)
             ctx.record(tao, it, residual, ctx.objective(zeta, Wzeta if exact else Wlp, c), sigma)
             if residual <= gatol:
                 reason = Reason.CONVERGED_GATOL
@@ -76,14 +86,13 @@ class ADMM:
             reason = ctx.end_reason(it, residual, max_it)
             if reason is not None:
                 break
-            # λ⁺ = (t − ΞWt/(1 + σ))/σ with t = Ξr = σ(ζ − y) − Ξc, and Wλ⁺ = Wt/(1 + σ)
+            # λ⁺ = (t − ΞWλ⁺)/σ with t = Ξr = σ(ζ − y) − Ξc and Wλ⁺ from one product
             t.array[:] = sigma * (zeta.array - y.array) - xi * c.array
-            if it == 0:                 # t = σζ + ΞWζ from the start's y, so Wt = (1 + σ)Wζ (WΞW = W)
-                Wt.array[:] = (1.0 + sigma) * Wzeta.array
+            if it == 0:                 # t = σζ + ΞWζ from the start's y: λ⁺ = ζ, Wλ⁺ = Wζ
+                Wlp.array[:] = Wzeta.array
             else:
-                ctx.W.mult(t, Wt)
-            lp[:] = (t.array - xi * Wt.array / (1.0 + sigma)) / sigma
-            Wlp.array[:] = Wt.array / (1.0 + sigma)
+                ctx.admm_product(t, Wlp, sigma)
+            lp[:] = (t.array - xi * Wlp.array) / sigma
             exact = False
             lp *= alpha                                   # λ̂ = αλ⁺ + (1 − α)ζ
             lp += (1.0 - alpha) * zeta.array

@@ -60,8 +60,11 @@ class InnerSolver:
     caller may set ``fold`` (the default of -petgran_inner_fold) before
     ``setFromOptions``, and calls :meth:`end_fold` after the folded solve."""
 
-    def __init__(self, W, law):
+    def __init__(self, W, law, stiffened=None):
         self.W, self.law = W, law
+        # stiffened(ξ, σ) → (V, its Delassus context): ADMM's λ-step where WΞW ≠ W
+        self.stiffened = stiffened
+        self.V = self.V_context = None
         self.fold = False
         self.fold_iterations, self.fold_reason = None, None
         self.step = None           # ξ, kept across solves (warm start)
@@ -101,11 +104,14 @@ class InnerSolver:
             self.work["xi"] = lam.duplicate()
             self.work["xi"].array[:] = np.repeat(self.law.xi, size)
             if not self.methods["admm"].applies(self):
-                if self.method == "admm" or self.fold_chosen:
+                if self.stiffened is not None:       # λ-step through B = A + Hᵀ(Ξ/σ)H
+                    self.V, self.V_context = self.stiffened(self.work["xi"], self.methods["admm"].penalty)
+                elif self.method == "admm" or self.fold_chosen:
                     raise InputError(f"ADMM (-petgran_inner_method or _fold_method admm) needs A = H^T Xi H "
-                                     f"(P2-P1d or P3-P2d, bulk 1, no inertia): |W Xi W x - W x| / |W x| = "
-                                     f"{self.projection_defect():.1e}; use apgd")
-                self.fold = False            # the default fold: only where ADMM applies
+                                     f"(P2-P1d or P3-P2d, bulk 1, no inertia) or -petgran_admm_stiffened: "
+                                     f"|W Xi W x - W x| / |W x| = {self.projection_defect():.1e}; use apgd")
+                else:
+                    self.fold = False        # the default fold: only where ADMM applies
         self.can_fold = self.fold
 
     def solve(self, tao):
@@ -156,6 +162,17 @@ class InnerSolver:
     def outer_passes(self, lam, Wlam):
         """The outer loop's stopping test at (λ, Wλ), where the caller gave one."""
         return self.outer_done is not None and self.outer_done(lam, Wlam)
+
+    def admm_product(self, t, out, sigma):
+        """Wλ⁺ of ADMM's λ-step λ⁺ = (t − ΞWλ⁺)/σ, from t = Ξr: Wt/(1 + σ)
+        where WΞW = W (one W product), else Vt/σ (:func:`..linalg.delassus.
+        stiffened_delassus`)."""
+        if self.V is None:
+            self.W.mult(t, out)
+            out.scale(1.0 / (1.0 + sigma))
+        else:
+            self.V.mult(t, out)
+            out.scale(1.0 / sigma)
 
     def projection_defect(self):
         """‖WΞWx − Wx‖ / ‖Wx‖ for one random x: 0 up to rounding when ADMM's
@@ -220,10 +237,10 @@ class InnerSolver:
         return 0.5 * lam.dot(Wlam) + lam.dot(c)
 
 
-def inner_solver(W, law, comm, fold):
+def inner_solver(W, law, comm, fold, stiffened=None):
     """TAO object of Python type with prefix ``petgran_inner_``; ``fold`` is the
-    default of -petgran_inner_fold."""
-    context = InnerSolver(W, law)
+    default of -petgran_inner_fold; ``stiffened``: see :class:`InnerSolver`."""
+    context = InnerSolver(W, law, stiffened)
     context.fold = fold
     tao = PETSc.TAO().createPython(context, comm=comm)
     tao.setOptionsPrefix(PREFIX)
