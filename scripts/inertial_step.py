@@ -85,7 +85,8 @@ def main():
              f"`python scripts/inertial_step.py --out {args.out} --outlet {args.outlet:g} --final-time "
              f"{args.final_time:g} --window {args.window:g}{''.join(' --set ' + s for s in args.set)}` on {cpu_name()}, {os.cpu_count()} cores, one run "
              f"at a time; each from rest to t = {args.final_time:g}, measured over the last {args.window:g} "
-             f"(steady discharge).  ΔQ: against the tightest tolerance's mean rate.", "",
+             f"of time (the shipped case discharges steadily from about t = 5).  ΔQ: against the tightest "
+             f"tolerance's mean rate.", "",
              "| path | FB tol per step | products per step (mean / median / max) | s per step (mean / median) "
              "| Q̃ (window mean) | ΔQ |", "|---|---|---|---|---|---|"]
     for r in rows:

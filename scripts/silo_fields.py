@@ -5,8 +5,9 @@
 Runs ``cases/silo_discharge.toml`` (the half-silo of Fig. 8, extended 0.5
 below the outlet as in App. B) twice on the same mesh: inertial (§5) until the
 discharge is steady, and creeping (§4: the same case without its [time]
-table, solved to the creeping default FB < 1e-2).  Writes OUT/fig16_ux.png
-(axial velocity u_x), OUT/fig17_pressure.png, OUT/fig18_deviatoric.png (the
+table, solved to the creeping default FB < 1e-2).  Writes
+OUT/fig16_velocity.png (the axial velocity, read as the component along
+the silo's axis, u_y here, and the horizontal u_x), OUT/fig17_pressure.png, OUT/fig18_deviatoric.png (the
 normal τ_xx and tangential τ_xy components of the deviatoric stress
 τ = σ − (tr σ / 2) I of the written stress σ), and OUT/fields.md with the
 extremes of each field.
@@ -55,7 +56,8 @@ def fields(out):
     stress = mesh.cell_data["stress"][0][:, :2, :2]
     deviator = stress - 0.5 * np.trace(stress, axis1=1, axis2=2)[:, None, None] * np.eye(2)
     return {"points": mesh.points[:, :2], "triangles": mesh.cells_dict["triangle"],
-            "u_x": mesh.point_data["velocity"][:, 0], "pressure": mesh.cell_data["pressure"][0],
+            "u_x": mesh.point_data["velocity"][:, 0], "u_y": mesh.point_data["velocity"][:, 1],
+            "pressure": mesh.cell_data["pressure"][0],
             "tau_xx": deviator[:, 0, 0], "tau_xy": deviator[:, 0, 1]}
 
 
@@ -106,15 +108,16 @@ def main():
 
     runs = {label: fields(os.path.join(args.out, label)) for label in ("creeping", "inertial")}
     title = f"silo D = {args.outlet:g}, Re = {args.re:g}, mu = {args.mu:g}, Bi = 0"
-    plot(runs, ["u_x"], os.path.join(args.out, "fig16_ux.png"), "Axial velocity (Fig. 16), " + title)
+    plot(runs, ["u_y", "u_x"], os.path.join(args.out, "fig16_velocity.png"),
+         "Axial (vertical) and horizontal velocity (Fig. 16), " + title)
     plot(runs, ["pressure"], os.path.join(args.out, "fig17_pressure.png"), "Pressure (Fig. 17), " + title)
     plot(runs, ["tau_xx", "tau_xy"], os.path.join(args.out, "fig18_deviatoric.png"),
          "Deviatoric stress (Fig. 18), " + title)
     lines = [f"# Silo fields, creeping against inertial ({title})", "",
              f"`python scripts/silo_fields.py --out {args.out} --outlet {args.outlet:g} --mu {args.mu:g} "
-             f"--re {args.re:g}`: fig16_ux.png, fig17_pressure.png, fig18_deviatoric.png.", "",
+             f"--re {args.re:g}`: fig16_velocity.png, fig17_pressure.png, fig18_deviatoric.png.", "",
              "| field | creeping min / max | inertial min / max |", "|---|---|---|"]
-    for name in ("u_x", "pressure", "tau_xx", "tau_xy"):
+    for name in ("u_y", "u_x", "pressure", "tau_xx", "tau_xy"):
         c, i = runs["creeping"][name], runs["inertial"][name]
         lines.append(f"| {name} | {c.min():.3g} / {c.max():.3g} | {i.min():.3g} / {i.max():.3g} |")
     # where the pressure peaks: at the outlet's edge (creeping) or spread over the floor (inertial)

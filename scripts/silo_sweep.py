@@ -10,7 +10,8 @@ Q̃ = C (D̃ − k d̃_p)^{3/2} (k in grain diameters, d̃_p = 1/11.2: L = 11.2 
 in Table 1) by linear least squares on Q̃^{2/3}, and Q̃ = C (D̃ − k d̃_p)^n with
 a free exponent n, and writes OUT/silo_sweep.md (the fit, a table in Table 1's
 layout with the paper's values), OUT/silo_sweep.json and OUT/fig9.png.
-``--mu-i`` runs the μ(I) silo of §6.2.2 (μ_s = 0.32, Δμ = 0.28, I₀ = 0.4).
+``--mu-i`` runs the μ(I) silo of §6.2.2 (μ_s = 0.32, Δμ = 0.28, I₀ = 0.4):
+OUT/fig10.png, and OUT/fig11.png, the velocity profiles of the D̃ = 1 run.
 """
 import argparse
 import json
@@ -72,12 +73,12 @@ def beverloo_fit(outlets, rates):
 
 
 def free_exponent_fit(outlets, rates, start):
-    """Q = C (D − k d)^n by nonlinear least squares from the 3/2 fit."""
+    """Q = C (D − k d)^n by nonlinear least squares on the relative misfit, from the 3/2 fit."""
     from scipy.optimize import curve_fit
 
     def law(d, c, k, n):
         return c * np.maximum(d - k * GRAIN, 1e-12) ** n
-    (c, k, n), _ = curve_fit(law, outlets, rates, p0=(*start, 1.5), maxfev=20000)
+    (c, k, n), _ = curve_fit(law, outlets, rates, p0=(*start, 1.5), sigma=rates, maxfev=20000)
     return c, k, n
 
 
@@ -175,12 +176,14 @@ def plot(args, outlets, rates, fit, free, rheology):
             label=f"C (D - k d_p)^(3/2): C = {fit[0]:.2f}, k = {fit[1]:.2f}")
     if np.isfinite(free[2]):
         ax.plot(d, free[0] * np.maximum(d - free[1] * GRAIN, 0) ** free[2], "--", label=f"free exponent {free[2]:.2f}")
+    figure = "fig10" if args.mu_i else "fig9"
     ax.set(xlabel="outlet D / L", ylabel="discharge rate Q / (g^1/2 L^3/2)",
-           title=f"Fig. 9: {rheology}, Re = {args.re:g}, Bi = {args.bi:g}")
+           title=f"Fig. {figure[3:]}: {rheology}, Re = {args.re:g}, Bi = {args.bi:g}")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(os.path.join(args.out, "fig9.png"), dpi=120)
+    fig.savefig(os.path.join(args.out, figure + ".png"), dpi=120)
+    plt.close(fig)
 
 
 def main():

@@ -125,3 +125,39 @@ def test_silo_sweep_quick_fits_and_resumes(tmp_path):
     assert "| paper | 1.35 | 0.83 |" in (tmp_path / "silo_sweep.md").read_text()
     again = subprocess.run(command, cwd=ROOT, env=subprocess_env(), capture_output=True, text=True, timeout=600)
     assert again.returncode == 0 and "D = " not in again.stdout       # every run skipped
+
+
+def test_silo_fits_recover_a_known_law_and_a_contrast(tmp_path):
+    """The Beverloo fits of scripts/silo_sweep.py on exact data: C, k and the
+    exponent come back; a linear law (Newtonian-like) is told from 3/2 by the
+    free exponent, and scripts/silo_contrast.py tabulates both."""
+    sys.path.insert(0, str(ROOT / "scripts"))
+    try:
+        import silo_sweep
+    finally:
+        sys.path.pop(0)
+    outlets = np.array([0.5, 0.75, 1.0, 1.25, 1.5, 2.0])
+    beverloo = 1.35 * (outlets - 0.83 * silo_sweep.GRAIN) ** 1.5
+    c, k = silo_sweep.beverloo_fit(outlets, beverloo)
+    assert c == pytest.approx(1.35, rel=1e-9) and k == pytest.approx(0.83, rel=1e-9)
+    c_n, k_n, n = silo_sweep.free_exponent_fit(outlets, beverloo, (c, k))
+    assert n == pytest.approx(1.5, abs=1e-6) and silo_sweep.misfit(outlets, beverloo, c, k) < 1e-12
+    linear = 1.7 * outlets
+    c_l, k_l, n_l = silo_sweep.free_exponent_fit(outlets, linear, silo_sweep.beverloo_fit(outlets, linear))
+    assert n_l == pytest.approx(1.0, abs=1e-4)
+    assert silo_sweep.misfit(outlets, linear, *silo_sweep.beverloo_fit(outlets, linear)) > 1e-2
+    for name, rates, words, fits in (("granular", beverloo, ["--mu", "0.5"], (c, k, n)),
+                                     ("newtonian", linear, ["--mu", "0"], (c_l, k_l, n_l))):
+        (tmp_path / name).mkdir()
+        sweep = {"command": ["silo_sweep.py", *words], "rows": [{"outlet": d, "discharge": q}
+                                                                  for d, q in zip(outlets, rates)],
+                 "fit": {"C": fits[0], "k": fits[1], "misfit": 0.0},
+                 "free_fit": {"C": fits[0], "k": fits[1], "exponent": fits[2], "misfit": 0.0}}
+        (tmp_path / name / "silo_sweep.json").write_text(json.dumps(sweep))
+    result = subprocess.run([sys.executable, "scripts/silo_contrast.py", "--out", str(tmp_path / "contrast"),
+                             str(tmp_path / "granular"), str(tmp_path / "newtonian")],
+                            cwd=ROOT, env=subprocess_env(), capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    table = (tmp_path / "contrast" / "contrast.md").read_text()
+    assert "| granular (mu 0.5, Bi 0, Re 100) |" in table and "| Newtonian (mu 0, Bi 0, Re 100) |" in table
+    assert (tmp_path / "contrast" / "contrast.png").stat().st_size > 0

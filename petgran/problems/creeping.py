@@ -67,9 +67,11 @@ class CreepingProblem:
     """The solver of ``-petgran_solver`` set up once on the system (A, H, l, k)
     of ``disc`` (Dirichlet values eliminated); :meth:`solve` many times.
     ``scale``: the stress of a unit strain rate per constraint point (η_r = 2/Re
-    by default), the metric in which the law's residuals are measured."""
+    by default), the metric in which the law's residuals are measured.
+    ``stiffened``: where WΞW ≠ W, ADMM's λ-step through a second
+    factorisation, of A + Hᵀ(Ξ/σ)H (the inertial steps); else no ADMM there."""
 
-    def __init__(self, disc, system, rheology, comm=None, scale=None):
+    def __init__(self, disc, system, rheology, comm=None, scale=None, stiffened=False):
         self.comm = comm or PETSc.COMM_WORLD
         self.disc, self.system = disc, system
         start = time.perf_counter()
@@ -94,7 +96,8 @@ class CreepingProblem:
             self.law = Law(rheology["mu"], rheology["bi"], self.layout.local_points(disc.point_weights),
                            self.layout.local_points(scale) if np.ndim(scale) else scale, self.comm)
             self.tao, self.inner = inner_solver(self.W, self.law, self.comm, fold=False,
-                                                stiffened=partial(stiffened_delassus, self.A, self.H))
+                                                stiffened=partial(stiffened_delassus, self.A, self.H)
+                                                if stiffened else None)
             self.cadoux = CadouxSolver(self.W, self.law, self.tao, self.inner,
                                        self.layout.vector(np.zeros(H.shape[0]), "stress"))
             self.test = self.cadoux.test

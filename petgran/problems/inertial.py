@@ -64,7 +64,8 @@ class InertialProblem:
         self.mirror = 2.0 if "axis" in boundaries else 1.0
         self.assembly_seconds = time.perf_counter() - start
         with options.inserted(STEP_DEFAULTS):
-            self.problem = CreepingProblem(self.disc, system, rheology, comm, scale=self._stress_scale(rheology))
+            self.problem = CreepingProblem(self.disc, system, rheology, comm, scale=self._stress_scale(rheology),
+                                           stiffened=True)
 
     def _stress_scale(self, rheology):
         """η_q = 2/Re + |e_q|/Δt, the viscous and inertial stress of a unit

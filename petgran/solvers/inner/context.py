@@ -108,8 +108,8 @@ class InnerSolver:
                     self.V, self.V_context = self.stiffened(self.work["xi"], self.methods["admm"].penalty)
                 elif self.method == "admm" or self.fold_chosen:
                     raise InputError(f"ADMM (-petgran_inner_method or _fold_method admm) needs A = H^T Xi H "
-                                     f"(P2-P1d or P3-P2d, bulk 1, no inertia) or -petgran_admm_stiffened: "
-                                     f"|W Xi W x - W x| / |W x| = {self.projection_defect():.1e}; use apgd")
+                                     f"in a creeping flow (P2-P1d or P3-P2d, bulk 1): |W Xi W x - W x| / |W x| "
+                                     f"= {self.projection_defect():.1e}; use apgd")
                 else:
                     self.fold = False        # the default fold: only where ADMM applies
         self.can_fold = self.fold
