@@ -80,16 +80,24 @@ def _interrupted(signum, frame):
     os._exit(128 + signum)
 
 
+def _print(text):
+    """Print to stdout; a reader that stops early (``petgran --help | head``) ends it quietly."""
+    try:
+        print(text, flush=True)
+    except BrokenPipeError:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())   # nothing more to flush at exit
+
+
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else list(argv)
     if not argv or argv[0] in ("-h", "--help", "help") or argv[:2] == ["run", "--help"]:
-        print(USAGE)
+        _print(USAGE)
         return 0
     if argv[0] == "options":
         from . import options
-        print("\n".join(options.listing()))
-        print("the velocity solve takes any KSP/PC option under -petgran_A_, the inner solver any TAO option "
-              "under -petgran_inner_tao_")
+        signal.signal(signal.SIGPIPE, signal.SIG_IGN)    # Python's disposition, which PETSc's took: EPIPE
+        _print("\n".join(options.listing()) + "\nthe velocity solve takes any KSP/PC option under -petgran_A_, "
+               "the inner solver any TAO option under -petgran_inner_tao_")
         return 0
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, _interrupted)

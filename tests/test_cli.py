@@ -290,3 +290,14 @@ def test_inner_tao_view_shows_the_velocity_ksp(tmp_path):
     assert "Tao Object: (petgran_inner_)" in result.stdout
     assert "KSP Object: (petgran_A_)" in result.stdout
     assert "Delassus" in result.stdout
+
+
+@pytest.mark.parametrize("words", [["--help"], ["options"]])
+def test_a_reader_that_stops_early_ends_the_listing_quietly(tmp_path, words):
+    """``petgran --help | head -1``: the pipe closes early; no traceback."""
+    process = subprocess.Popen([sys.executable, "-m", "petgran.cli", *words], cwd=tmp_path, env=subprocess_env(),
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    process.stdout.readline()
+    process.stdout.close()                      # as head does after its line
+    _, stderr = process.communicate(timeout=60)
+    assert process.returncode == 0 and stderr == "", stderr

@@ -27,7 +27,7 @@ from .creeping import CreepingProblem
 # A step starts from the previous step's λ: the secant prediction of the Cadoux loop
 # blew up there (silo D = 1, step 34: FB 2e-2 to 3e6 in ten iterations); the folded
 # ADMM's λ-step goes through B = A + Hᵀ(Ξ/σ)H, at σ = 1.5 in the step's metric
-# (bench/inertial_step.md: 22 products per step against 0.3's 83 and APGD's 334)
+# (bench/README.md: 22 products per step against 0.3's 83 and APGD's 334)
 STEP_DEFAULTS = {"petgran_warm_start": "previous", "petgran_inner_admm_penalty": "1.5",
                  "petgran_inner_method": "admm"}
 STEP_COLUMNS = ("step", "time", "discharge", "delassus_products", "fixed_point_iterations", "residual",

@@ -12,12 +12,12 @@ set-up on one vector (two products).  Otherwise (inertia: A = HᵀΞH + M/Δt
 in the step's metric) the λ-step is one product with V = H B⁻¹ Hᵀ, B = A +
 Hᵀ(Ξ/σ)H factorised once (Woodbury: (W + σΞ⁻¹)⁻¹ = (Ξ − ΞVΞ/σ)/σ).
 Either way it is written λ⁺ = (t − ΞWλ⁺)/σ with Wλ⁺ = Wt/(1 + σ) or Vt/σ.
-From y = −Ξg/σ the first λ-step needs no product (λ⁺ = ζ).  Folding, the state (ζ + y, Wλ⁺)
-is Anderson-mixed (:class:`..anderson.ADMMAnderson`; in the Cadoux loop the
+From y = −Ξg/σ the first λ-step needs no product (λ⁺ = ζ).  Folding, the
+state (ζ + y, Wλ⁺) is Anderson-mixed (:class:`..anderson.ADMMAnderson`; in the Cadoux loop the
 mixing costs more, bench/README.md).  The residual and the outer test use
 the free gradient of λ⁺, Wλ⁺ + c; an inner or outer test passed that way is
 confirmed with the product Wζ (ζ, not λ⁺, is returned: a Cadoux loop fed
-unconfirmed solves stagnated, bench/inertial_step.md), and the solve ends
+unconfirmed solves stagnated, bench/README.md), and the solve ends
 with the exact Wζ.
 """
 from ... import options
