@@ -99,7 +99,8 @@ def write(args, rows, seconds):
     from petgran.io.output import machine
     info = machine()
     lines = [f"# Silo discharge sweep: {rheology}, Re = {args.re:g}, Bi = {args.bi:g}", "",
-             f"`{' '.join(sys.argv)}`; {len(rows)} outlets, {seconds:.0f} s in all ({args.jobs} at a time) on "
+             f"`{' '.join(sys.argv)}`; {len(rows)} outlets, {seconds:.0f} s in all ({args.jobs} at a time; the "
+             f"runs' own times sum to {sum(r['seconds'] for r in rows):.0f} s, a rerun reuses finished runs) on "
              f"{info['cpu']}, {info['cores']} cores.  Q̃: the whole silo's dimensionless discharge rate "
              "(twice the half-silo's flux through the outlet), at steady discharge or the final time.", "",
              "| D̃ | Q̃ | ended | t | steps | products per step (mean / max, last window) | s per step | vertices |",
@@ -178,7 +179,8 @@ def plot(args, outlets, rates, fit, free, rheology):
         ax.plot(d, free[0] * np.maximum(d - free[1] * GRAIN, 0) ** free[2], "--", label=f"free exponent {free[2]:.2f}")
     figure = "fig10" if args.mu_i else "fig9"
     ax.set(xlabel="outlet D / L", ylabel="discharge rate Q / (g^1/2 L^3/2)",
-           title=f"Fig. {figure[3:]}: {rheology}, Re = {args.re:g}, Bi = {args.bi:g}")
+           title=f"Fig. {figure[3:]}: {rheology},\nRe = {args.re:g}, Bi = {args.bi:g}")
+    ax.title.set_fontsize(10)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
@@ -211,7 +213,8 @@ def main():
         raise SystemExit(f"silo_sweep: the runs of D = {', '.join(f'{d:g}' for d in failed)} failed "
                          "(their lines above say why); rerun to continue them")
     rows = [{"outlet": d, "discharge": s["time"]["discharge"], "ended": s["time"]["ended"], "time": s["time"]["time"],
-             "steps": s["time"]["steps"], "cost": s["time"]["cost_at_the_end"], "vertices": s["mesh"]["vertices"]}
+             "steps": s["time"]["steps"], "cost": s["time"]["cost_at_the_end"], "vertices": s["mesh"]["vertices"],
+             "seconds": sum(s["timings"].values())}
             for d, s in zip(args.outlets, summaries)]
     write(args, rows, time.perf_counter() - start)
 

@@ -4,12 +4,12 @@ are found in the right element (on edges and vertices too, from any start),
 and feet outside the domain take the velocity of the closest boundary point."""
 import numpy as np
 import pytest
-from skfem import Basis, ElementTriP2, ElementVector, LinearForm, MeshTri
+from skfem import Basis, BilinearForm, ElementTriP2, ElementVector, LinearForm, MeshTri
 from skfem.helpers import dot
 
 from petgran.errors import InputError
 from petgran.fem import characteristics
-from petgran.fem.characteristics import Characteristics, advected_load, foot_points, mass_matrix
+from petgran.fem.characteristics import Characteristics
 
 RNG = np.random.default_rng(7)
 
@@ -63,10 +63,8 @@ def test_a_constant_velocity_is_advected_unchanged():
     feet = scheme.foot_points(u, dt)
     assert feet.shape == (2, basis.mesh.t.shape[1], basis.X.shape[1])     # (d, n_el, n_qp)
     assert (scheme.locate(feet)[0] < 0).any()          # some feet leave: the boundary rule keeps c too
-    M = mass_matrix(basis)
+    M = BilinearForm(lambda u, v, w: dot(u, v)).assemble(basis)       # ∫ u·v
     assert np.allclose(scheme.load(u, dt), M @ u / dt, rtol=0, atol=1e-12)
-    assert np.array_equal(advected_load(basis, u, dt), scheme.load(u, dt))
-    assert np.array_equal(foot_points(basis, u, dt), feet)
     ex = interpolant(basis, lambda x: np.array([1.0 + 0 * x[0], 0 * x[0]]))
     assert ex @ M @ ex == pytest.approx(2.0, rel=1e-12)     # ∫ e_x·e_x = area
 

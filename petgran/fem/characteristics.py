@@ -7,7 +7,7 @@ derivative is approximated along the characteristics,
 
 which adds to the forms of §4.2
 
-    a(u, v) += (1/Δt) ∫_Ω u·v              (``mass_matrix`` / Δt),
+    a(u, v) += (1/Δt) ∫_Ω u·v              (``assembly.discretise(..., inverse_dt)``),
     l(v)    += (1/Δt) ∫_Ω (u^k∘X^k)·v      (``Characteristics.load``),
 
 so that every time step is again the symmetric problem of §4 (and, by
@@ -40,9 +40,8 @@ import math
 import numbers
 
 import numpy as np
-import scipy.sparse as sp
 from scipy.spatial import cKDTree
-from skfem import BilinearForm, ElementVector, LinearForm
+from skfem import ElementVector, LinearForm
 from skfem.element import ElementH1
 from skfem.helpers import dot
 from skfem.mapping import MappingAffine
@@ -265,17 +264,3 @@ def _checked_time_step(dt):
         raise InputError(f"the time step of the characteristics scheme must be a positive number, got {dt!r}")
     return float(dt)
 
-
-def foot_points(basis, u, dt):
-    """X_q = x_q − Δt u(x_q) at the quadrature points of basis: (d, n_el, n_qp)."""
-    return Characteristics(basis).foot_points(u, dt)
-
-
-def advected_load(basis, u, dt):
-    """(1/Δt) ∫_Ω (u∘X)·v, one call; in a time loop keep a ``Characteristics``."""
-    return Characteristics(basis).load(u, dt)
-
-
-def mass_matrix(basis):
-    """M = ∫_Ω u·v (CSR); the scheme adds M/Δt to the matrix of §4.2."""
-    return sp.csr_matrix(BilinearForm(lambda u, v, w: dot(u, v)).assemble(basis))
