@@ -95,7 +95,8 @@ def write(args, rows, seconds):
     c_n, k_n, n = free_exponent_fit(outlets, rates, (c, k)) if len(rows) >= 4 else (np.nan, np.nan, np.nan)
     misfits = misfit(outlets, rates, c, k), misfit(outlets, rates, c_n, k_n, n) if np.isfinite(n) else np.nan
     rheology = "mu(I) (mu_s 0.32, delta_mu 0.28, I0 0.4)" if args.mu_i else f"mu = {args.mu:g}"
-    paper = PAPER_MU_I if args.mu_i else {"paper": PAPER.get((args.re, args.bi), {}).get(args.mu, (np.nan,) * 2)}
+    cell = PAPER.get((args.re, args.bi), {}).get(args.mu)              # Table 1 has no such cell: no row
+    paper = PAPER_MU_I if args.mu_i else ({"paper": cell} if cell else {})
     from petgran.io.output import machine
     info = machine()
     lines = [f"# Silo discharge sweep: {rheology}, Re = {args.re:g}, Bi = {args.bi:g}", "",
