@@ -116,6 +116,11 @@ def write(args, rows, seconds):
               f"| petgran, exponent 3/2 | {c:.3f} | {k:.2f} | 1.5 | {misfits[0]:.2%} |",
               f"| petgran, free exponent | {c_n:.3f} | {k_n:.2f} | {n:.3f} | {misfits[1]:.2%} |"]
     lines += [f"| {name} | {pc:.2f} | {pk:.2f} | 1.5 | |" for name, (pc, pk) in paper.items()]
+    fits = lines[-4 - len(paper):]
+    plot(args, outlets, rates, (c, k), (c_n, k_n, n), rheology)
+    if args.mu_i and 1.0 in outlets:
+        lines += ["", "Velocity profiles of the D̃ = 1 run (D = 11.2 d_p, Staron et al. 2014's silo): "
+                  "[fig11.png](fig11.png)", "", profiles(os.path.join(args.out, "D1"), os.path.join(args.out, "fig11.png"))]
     with open(os.path.join(args.out, "silo_sweep.md"), "w") as handle:
         handle.write("\n".join(lines) + "\n")
     with open(os.path.join(args.out, "silo_sweep.json"), "w") as handle:
@@ -123,13 +128,7 @@ def write(args, rows, seconds):
                    "fit": {"C": c, "k": k, "misfit": misfits[0]},
                    "free_fit": {"C": c_n, "k": k_n, "exponent": n, "misfit": misfits[1]},
                    "paper": paper}, handle, indent=2)
-    plot(args, outlets, rates, (c, k), (c_n, k_n, n), rheology)
-    if args.mu_i and 1.0 in outlets:
-        lines += ["", "Velocity profiles of the D̃ = 1 run (D = 11.2 d_p, Staron et al. 2014's silo): "
-                  "[fig11.png](fig11.png)", "", profiles(os.path.join(args.out, "D1"), os.path.join(args.out, "fig11.png"))]
-        with open(os.path.join(args.out, "silo_sweep.md"), "w") as handle:
-            handle.write("\n".join(lines) + "\n")
-    print("\n".join(lines[-6:]))
+    print("\n".join(fits))
 
 
 def profiles(run, path):
