@@ -55,8 +55,7 @@ case-silo-contrast: setup
 case-silo-fields: setup
 	$(PY) scripts/silo_fields.py --out $(OUT)/silo_fields
 
-# The inner path and the per-step tolerance of an inertial step, D = 0.5 to steady discharge (over 30 min;
-# bench/inertial_step.md holds a short transient: --outlet 2 --final-time 0.2 --window 0.1)
+# The inner path and the per-step tolerance of an inertial step, D = 0.5 to steady discharge (about 45 min)
 bench-inertial: setup
 	$(PY) scripts/inertial_step.py --out bench
 
