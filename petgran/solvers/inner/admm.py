@@ -78,8 +78,9 @@ class ADMM:
                 reason = Reason.CONVERGED_GATOL
                 break
             if ctx.outer_check and it > 0 and ctx.outer_passes(zeta, Wlp):
-                ctx.W.mult(zeta, Wzeta)
-                exact = True
+                if not exact:                        # Wζ may be there already, from the inner test
+                    ctx.W.mult(zeta, Wzeta)
+                    exact = True
                 if ctx.outer_passes(zeta, Wzeta):
                     reason = Reason.CONVERGED_USER
                     break
