@@ -9,7 +9,7 @@ DEBIAN_PACKAGES := python3-petsc4py python3-mpi4py python3-h5py python3-venv pyt
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 OUT ?= out
 
-.PHONY: setup test test-serial test-mpi case-poiseuille case-silo case-silo-contrast case-silo-fields bench-inertial convergence bench-table2 bench-fig15 bench-robustness bench-linear clean
+.PHONY: setup test test-serial test-mpi case-poiseuille case-silo case-silo-contrast case-silo-fields case-bagnold case-cylinder bench-inertial convergence bench-table2 bench-fig15 bench-robustness bench-linear clean
 
 setup: $(VENV)/.installed
 
@@ -50,6 +50,10 @@ case-silo-contrast: setup
 	$(PY) scripts/silo_sweep.py --out $(OUT)/silo_newtonian --mu 0
 	$(PY) scripts/silo_sweep.py --out $(OUT)/silo_bingham --mu 0 --bi 0.1
 	$(PY) scripts/silo_contrast.py --out $(OUT)/silo_contrast $(OUT)/silo $(OUT)/silo_newtonian $(OUT)/silo_bingham
+
+# The Bagnold layer on an incline (§6.1.3, Fig. 7): profiles against the closed forms, in $(OUT)/bagnold (about 1 min)
+case-bagnold: setup
+	$(PY) scripts/bagnold.py --out $(OUT)/bagnold
 
 # App. B (Fig. 16-18): creeping against inertial fields, mu 0.3, Re 100, in $(OUT)/silo_fields
 case-silo-fields: setup

@@ -157,8 +157,11 @@ def _run(case, out):
         summary = run_case(case, out)
         stats = summary["solver"]
         shown = ", ".join(f"{k} error {v:.3e}" for k, v in summary.get("errors", {}).items())
+        viscosity = (f"{stats['viscosity_iterations']} viscosity iterations ({stats['viscosity_stop']}) and "
+                     if "viscosity_iterations" in stats else "")
+        last = " in the last" if viscosity else ""
         if _rank() == 0:
-            print(f"petgran: converged in {stats['fixed_point_iterations']} fixed-point iterations "
+            print(f"petgran: converged in {viscosity}{stats['fixed_point_iterations']} fixed-point iterations{last} "
                   f"({stats['delassus_products']} Delassus products, "
                   f"{stats['stopping_residual_kind'].replace('_', '-')} residual "
                   f"{stats['stopping_residual']:.2e} < {stats['stopping_test']['tol']:.0e}) in "

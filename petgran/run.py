@@ -11,6 +11,7 @@ from .fem import postprocess, reference
 from .io import checkpoint, output
 from .problems.creeping import solve_creeping
 from .problems.inertial import STEP_COLUMNS, InertialProblem, State, steady
+from .problems.viscosity import solve_rate_viscosity
 
 
 def _summary(case, **parts):
@@ -23,7 +24,8 @@ def run_case(case, out):
     with its summary alone (``converged: false``) and raises."""
     rank = PETSc.COMM_WORLD.getRank()
     try:
-        solution = solve_creeping(case)
+        rate_viscosity = case.get("viscosity", {}).get("law") == "strain_rate"
+        solution = solve_rate_viscosity(case) if rate_viscosity else solve_creeping(case)
     except ConvergenceError as err:
         if rank == 0:
             output.write_failure(out, _summary(case, solver={"converged": False, "error": str(err)}))
@@ -33,10 +35,10 @@ def run_case(case, out):
                                    "velocity_dofs": disc.basis.N, "constraint_points": disc.n_points},
                        solver=solution.statistics, timings=solution.timings)
     if "reference" in case:
-        summary["errors"] = reference.errors(case["reference"]["kind"], disc.basis, solution.velocity,
-                                             case["rheology"])
+        summary["errors"] = reference.errors(case["reference"]["kind"], disc.basis, solution.velocity, case)
     if rank == 0:
-        output.write(out, disc.mesh, *_fields(disc, solution.velocity, solution.stress), summary)
+        point_data, cell_data = _fields(disc, solution.velocity, solution.stress)
+        output.write(out, disc.mesh, point_data, {**cell_data, **solution.cell_fields}, summary)
     return summary
 
 

@@ -69,7 +69,7 @@ def solve_level(cases, creeping, reference, errors, case_path, pair, bi, ny):
     except errors.ConvergenceError as err:
         row.update(seconds=time.perf_counter() - start, status=f"not converged: {err}")
         return row
-    err = reference.errors("poiseuille", sol.disc.basis, sol.velocity, case["rheology"])
+    err = reference.errors("poiseuille", sol.disc.basis, sol.velocity, case)
     t = sol.timings
     row.update(vertices=sol.disc.mesh.p.shape[1], velocity_dofs=sol.disc.basis.N,
                linf=err["linf"], h1=err["h1"],

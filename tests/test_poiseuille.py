@@ -24,7 +24,7 @@ def solved(*overrides, h):
     (with petgran's default solver options)."""
     case = poiseuille(*overrides, h=h)
     solution = solve_creeping(case)
-    errors = reference.errors("poiseuille", solution.disc.basis, solution.velocity, case["rheology"])
+    errors = reference.errors("poiseuille", solution.disc.basis, solution.velocity, case)
     return case, solution, errors
 
 
@@ -97,10 +97,10 @@ def test_errors_of_the_exact_interpolant_are_small():
     disc = fem.discretise(meshes.build(case["mesh"]), "P2-P1d", re=1.0)
     u = np.zeros(disc.basis.N)
     u[0::2] = reference.poiseuille_velocity(disc.basis.doflocs[1, ::2], 1.0, 0.5)
-    exact = reference.errors("poiseuille", disc.basis, u, case["rheology"])
+    exact = reference.errors("poiseuille", disc.basis, u, case)
     assert exact["linf"] < 1e-12 and exact["h1"] < 1e-12
     u[1::2] = 0.01          # a spurious transverse velocity is an error too
-    assert reference.errors("poiseuille", disc.basis, u, case["rheology"])["linf"] == pytest.approx(
+    assert reference.errors("poiseuille", disc.basis, u, case)["linf"] == pytest.approx(
         0.01 / 0.125, rel=1e-12)
 
 
@@ -279,4 +279,4 @@ def test_unknown_reference_kind_is_an_input_error():
     from petgran.errors import InputError
     case, solution, _ = solved(*REFERENCE_RUN, h=1 / 8)
     with pytest.raises(InputError, match="couette"):
-        reference.errors("couette", solution.disc.basis, solution.velocity, case["rheology"])
+        reference.errors("couette", solution.disc.basis, solution.velocity, case)

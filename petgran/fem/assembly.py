@@ -48,19 +48,20 @@ class Discretisation:
 
 
 def _element_gram(basis, terms):
-    """The matrix of Σ_k c_k ∫ f_k(φ_j) · f_k(φ_i), as CSR; ``terms`` are pairs
+    """The matrix of Σ_k ∫ c_k f_k(φ_j) · f_k(φ_i), as CSR; ``terms`` are pairs
     (f_k, c_k) with f_k a field of a basis function (value, divergence,
-    symmetric gradient).  Each f_k is evaluated once per local basis function
+    symmetric gradient) and c_k a number or its values at the quadrature
+    points (n_el, n_qp).  Each f_k is evaluated once per local basis function
     and each pair i ≤ j contracted once, where scikit-fem's BilinearForm
     evaluates the whole form for each pair of P2 vector functions (twice the
     time, bench/README.md).
     """
-    terms = [(f, c) for f, c in terms if c != 0.0]
+    terms = [(f, c) for f, c in terms if np.any(c != 0.0)]
     shape = basis.dx.shape                                   # (n_el, n_qp)
     parts = [[np.reshape(f(field[0]), (-1, *shape)) for f, _ in terms] for field in basis.basis]
     fields = [np.concatenate(p) for p in parts]              # (components, n_el, n_qp) each
-    weights = np.concatenate([np.full(len(p), c) for p, (_, c) in zip(parts[0], terms)])
-    weights = weights[:, None, None] * basis.dx
+    weights = np.concatenate([np.broadcast_to(c * basis.dx, (len(p), *shape))
+                              for p, (_, c) in zip(parts[0], terms)])
     n = len(fields)
     local = np.empty((shape[0], n, n))
     for i in range(n):
@@ -86,7 +87,7 @@ def discretise(mesh, element, re, bulk=1.0, gravity=(0.0, -1.0), boundaries=None
     gravity : sequence of float
         The body force e_g (dimensionless, eq. 23).
     boundaries : dict
-        name -> {"ux": value, "uy": value, "traction": [tx, ty], "pressure": p}
+        name -> {"ux": value, "uy": value, "traction": [tx, ty] or σ(x), "pressure": p}
         (the velocity keys of :func:`.elements.velocity_components`).
         A velocity component given is Dirichlet; the others are natural.
     inverse_dt : float
@@ -99,7 +100,6 @@ def discretise(mesh, element, re, bulk=1.0, gravity=(0.0, -1.0), boundaries=None
         raise InputError(f"bulk parameter b must be non-negative, got {bulk}")
     d = mesh.dim()
     basis = Basis(mesh, ElementVector(lagrange(d, pair.velocity_order)), intorder=2 * pair.velocity_order)
-    viscous_factor, divergence_factor = 2.0 / re, (bulk - 1.0) / d
     g = np.asarray(gravity, dtype=float)
     if g.shape != (d,):
         raise InputError(f"gravity needs {d} components on a {d}D mesh, got {list(gravity)}")
@@ -108,9 +108,7 @@ def discretise(mesh, element, re, bulk=1.0, gravity=(0.0, -1.0), boundaries=None
     def body_force(v, w):
         return sum(g[i] * v[i] for i in range(d))
 
-    # a(u, v) = 2/Re ∫ D⁰(u):D⁰(v) + (b/d) div u div v  (Prop. 1), plus M/Δt (§5.2)
-    A = _element_gram(basis, [(sym_grad, viscous_factor), (div, viscous_factor * divergence_factor),
-                              (np.asarray, inverse_dt)])  # np.asarray: the value
+    A = viscous_form(basis, 1.0 / re, bulk, inverse_dt)
     l = body_force.assemble(basis)
 
     dirichlet_dofs, dirichlet_values = [], []
@@ -144,15 +142,32 @@ def discretise(mesh, element, re, bulk=1.0, gravity=(0.0, -1.0), boundaries=None
                           point_elements=elements)
 
 
+def viscous_form(basis, viscosity, bulk=1.0, inverse_dt=0.0):
+    """A of a(u, v) = ∫ 2η [D⁰(u):D⁰(v) + (b/d) div u div v]  (Prop. 1, η = 1/Re)
+    plus M/Δt (§5.2); η a number or its values at the quadrature points of
+    ``basis`` (n_el, n_qp), as in the Bagnold scene's η = |D(u)| (§6.1.3)."""
+    eta = 2.0 * np.asarray(viscosity, dtype=float)
+    d = basis.mesh.dim()
+    # D:D = D⁰:D⁰ + (div u)²/d, hence the (b − 1)/d on the divergence
+    return _element_gram(basis, [(sym_grad, eta), (div, eta * (bulk - 1.0) / d),
+                                 (np.asarray, inverse_dt)])  # np.asarray: the value
+
+
 def _boundary_force(mesh, basis, name, bc, intorder):
-    """∫_{B_N} t·v with t = traction − p_ext n  (the −σ_ext n of eq. 21/23)."""
+    """∫_{B_N} t·v with t = traction − p_ext n  (the −σ_ext n of eq. 21/23);
+    a callable traction is σ_ext(x) of a closed form, giving t = σ_ext n."""
     d = mesh.dim()
     fbasis = FacetBasis(mesh, basis.elem, facets=mesh.boundaries[name], intorder=intorder)
-    t = np.asarray(bc.get("traction", np.zeros(d)), dtype=float)
+    traction = bc.get("traction", np.zeros(d))
     p = float(bc.get("pressure", 0.0))
 
     @LinearForm
     def surface_force(v, w):
+        if callable(traction):
+            sigma = traction(np.asarray(w.x))                  # (d, d, ...)
+            t = [sum(sigma[i, j] * w.n[j] for j in range(d)) for i in range(d)]
+        else:
+            t = np.asarray(traction, dtype=float)
         return sum((t[i] - p * w.n[i]) * v[i] for i in range(d))
 
     return surface_force.assemble(fbasis)

@@ -10,6 +10,7 @@ Cartesian tensor χ(λ) (Def. 1); p = Tr(λ)/d (eq. 12a).
 """
 import numpy as np
 from skfem import FacetBasis, LinearForm
+from skfem.helpers import sym_grad
 
 from ..rheology import drucker_prager as rheology
 
@@ -17,6 +18,12 @@ from ..rheology import drucker_prager as rheology
 def vertex_velocity(disc, u):
     """Velocity at the mesh vertices, (n_vertices, d), from the dof vector."""
     return u[disc.basis.nodal_dofs].T
+
+
+def strain_rate_norm(basis, u):
+    """|D(u)| = √(D:D/2) (|D| = |u'|/2 in shear) at the quadrature points of ``basis``, (n_el, n_qp)."""
+    strain = np.asarray(sym_grad(basis.interpolate(u)))
+    return np.sqrt(0.5 * np.einsum("ij...,ij...->...", strain, strain))
 
 
 def pressure(stress):

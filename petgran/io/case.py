@@ -3,9 +3,12 @@
 A case has the tables ``[mesh]`` (``kind`` + generator parameters),
 ``[discretisation]`` (``element``), ``[rheology]`` (``mu``, ``bi``, ``re``,
 ``bulk``), ``[forcing]`` (``gravity``), ``[boundary.NAME]`` (``ux``, ``uy``:
-Dirichlet components; ``traction``, ``pressure``: surface forces; a mesh
+Dirichlet components; ``traction`` (a vector, or ``"reference"``: σ_ext n
+from the closed form of ``[reference]``), ``pressure``: surface forces; a mesh
 boundary not listed is traction-free), ``[reference]`` (``kind``: a closed
-form to measure errors against), ``[time]`` (``dt``, ``final_time``,
+form to measure errors against), ``[viscosity]`` (``law = "strain_rate"``:
+η = |D(u)| in place of 1/Re, by a fixed point from η = 1/Re with
+``relaxation``, ``tol``, ``max_it``, ``rigid``: the Bagnold scene, §6.1.3), ``[time]`` (``dt``, ``final_time``,
 ``steady_window``, ``steady_tol``, ``output_every``, ``checkpoint_every``:
 an inertial run, §5, where ``re = inf`` is allowed: 1/Re = 0), ``[mu_i]`` (``mu_s``, ``delta_mu``, ``i0``,
 ``grain`` = d_p/L: the μ(I) rheology, §6.2.2) and ``[solver]`` (``tol``, ``residual``,
@@ -21,7 +24,7 @@ import tomllib
 from .. import meshes
 from ..fem.elements import ELEMENT_PAIRS, velocity_components
 from ..errors import InputError
-from ..fem.reference import REFERENCES
+from ..fem.reference import REFERENCES, STRESSES
 from ..rheology.law import RESIDUALS
 from ..rheology.mu_of_i import MuOfI
 
@@ -36,7 +39,10 @@ SCHEMA = {
     "solver": {"options", "tol", "residual", "max_it"},
     "time": {"dt", "final_time", "steady_window", "steady_tol", "output_every", "checkpoint_every"},
     "mu_i": {"mu_s", "delta_mu", "i0", "grain"},
+    "viscosity": {"law", "relaxation", "tol", "max_it", "rigid"},
 }
+VISCOSITY_LAWS = ("constant", "strain_rate")
+VISCOSITY_DEFAULTS = {"law": "constant", "relaxation": 0.5, "tol": 1e-4, "max_it": 50, "rigid": 1e-3}
 TIME_DEFAULTS = {"steady_window": 1.0, "steady_tol": 1e-3, "output_every": 10, "checkpoint_every": 10}
 # [solver] keys that are defaults of petgran options (the command line wins)
 SOLVER_OPTIONS = {"tol": "petgran_tol", "residual": "petgran_residual", "max_it": "petgran_max_it"}
@@ -86,7 +92,7 @@ def validate(case):
     for key, value in full["mesh"].items():
         if key != "kind":
             full["mesh"][key] = meshes.check_value(kind, key, value)
-    for table in ("discretisation", "rheology", "forcing", "reference", "solver", "time", "mu_i"):
+    for table in ("discretisation", "rheology", "forcing", "reference", "solver", "time", "mu_i", "viscosity"):
         if table in full:
             if not isinstance(full[table], dict):
                 raise InputError(f"{table} must be a table")
@@ -126,6 +132,10 @@ def validate(case):
         for key in (*velocity_components(3), "pressure"):
             if key in bc:
                 bc[key] = _number(bc, key, f"boundary.{name}.")
+        if "traction" in bc:
+            _check_traction(full, name, bc["traction"])
+    if "viscosity" in full:
+        _validate_viscosity(full)
     if "time" in full:
         _validate_time(full)
     if "mu_i" in full:
@@ -149,6 +159,42 @@ def validate(case):
                                or solver["max_it"] < 0):
         raise InputError(f"solver.max_it must be a non-negative integer, got {solver['max_it']!r}")
     return full
+
+
+def _check_traction(full, name, traction):
+    if traction == "reference":
+        kind = full.get("reference", {}).get("kind")
+        if kind not in STRESSES:
+            raise InputError(f'boundary.{name}.traction = "reference" needs a [reference] kind with a stress '
+                             f"field ({', '.join(STRESSES)}), got {kind!r}")
+        return
+    dim = len(full["forcing"]["gravity"])
+    if (not isinstance(traction, list) or len(traction) != dim
+            or not all(isinstance(t, (int, float)) and not isinstance(t, bool) and math.isfinite(t)
+                       for t in traction)):
+        raise InputError(f'boundary.{name}.traction must be a list of {dim} finite numbers or "reference", '
+                         f"got {traction!r}")
+
+
+def _validate_viscosity(full):
+    """[viscosity]: a law of VISCOSITY_LAWS, 0 < relaxation <= 1, tol > 0, 0 <= rigid < 1, max_it >= 1;
+    creeping only."""
+    viscosity = {**VISCOSITY_DEFAULTS, **full["viscosity"]}
+    if viscosity["law"] not in VISCOSITY_LAWS:
+        raise InputError(f"viscosity.law must be one of {', '.join(VISCOSITY_LAWS)}, got {viscosity['law']!r}")
+    if "time" in full and viscosity["law"] != "constant":
+        raise InputError("viscosity.law = \"strain_rate\" is a creeping-flow fixed point: no [time] table with it")
+    for key in ("relaxation", "tol", "rigid"):
+        viscosity[key] = _number(viscosity, key, "viscosity.")
+    if not 0.0 <= viscosity["rigid"] < 1.0:
+        raise InputError(f"viscosity.rigid must be in [0, 1), got {viscosity['rigid']}")
+    if not 0.0 < viscosity["relaxation"] <= 1.0:
+        raise InputError(f"viscosity.relaxation must be in (0, 1], got {viscosity['relaxation']}")
+    if not viscosity["tol"] > 0:
+        raise InputError(f"viscosity.tol must be positive, got {viscosity['tol']}")
+    if isinstance(viscosity["max_it"], bool) or not isinstance(viscosity["max_it"], int) or viscosity["max_it"] < 1:
+        raise InputError(f"viscosity.max_it must be a positive integer, got {viscosity['max_it']!r}")
+    full["viscosity"] = viscosity
 
 
 def _validate_time(full):

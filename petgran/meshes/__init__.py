@@ -1,13 +1,17 @@
-"""Meshes of the scenes (scikit-fem and numpy only): each kind a generator
-whose annotated keyword parameters are the keys of the case's ``[mesh]`` table."""
+"""Meshes of the scenes (scikit-fem, numpy; gmsh and meshio for the graded
+ones and for a user's .msh file): each kind a generator whose annotated
+keyword parameters are the keys of the case's ``[mesh]`` table."""
 import inspect
 import math
 
 from ..errors import InputError
+from .cylinder import cylinder_channel
 from .generators import rectangle, silo
+from .gmsh_file import gmsh_file
 from .graded_silo import graded_silo
 
-GENERATORS = {"rectangle": rectangle, "silo": silo, "graded_silo": graded_silo}
+GENERATORS = {"rectangle": rectangle, "silo": silo, "graded_silo": graded_silo,
+              "cylinder_channel": cylinder_channel, "gmsh": gmsh_file}
 
 
 def parameters(kind):
@@ -31,7 +35,10 @@ def check_value(kind, name, value):
         return value
     if annotation is tuple and isinstance(value, list) and len(value) == 2 and all(map(_finite, value)):
         return [float(v) for v in value]
-    wanted = {float: "a finite number", int: "an integer", tuple: "a list of 2 finite numbers"}[annotation]
+    if annotation is str and isinstance(value, str) and value:
+        return value
+    wanted = {float: "a finite number", int: "an integer", tuple: "a list of 2 finite numbers",
+              str: "a non-empty string"}[annotation]
     raise InputError(f"mesh.{name} must be {wanted}, got {value!r}")
 
 
@@ -40,5 +47,7 @@ def build(spec):
     generator's parameters."""
     spec = dict(spec)
     kind = spec.pop("kind", None)
-    parameters(kind)
+    missing = [name for name, p in parameters(kind).items() if p.default is p.empty and name not in spec]
+    if missing:
+        raise InputError(f"mesh kind {kind!r} needs {', '.join('mesh.' + name for name in missing)}")
     return GENERATORS[kind](**spec)

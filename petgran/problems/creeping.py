@@ -11,7 +11,7 @@ once per step with a new l; :func:`solve_creeping` is the one-solve driver
 of a case.
 """
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import partial
 
 import numpy as np
@@ -19,7 +19,7 @@ from petsc4py import PETSc
 
 from .. import meshes, options
 from ..errors import InputError
-from ..fem import assembly, dirichlet
+from ..fem import assembly, dirichlet, reference
 from ..linalg.delassus import delassus_operator, solve, stiffened_delassus, velocity_solver
 from ..linalg.layout import Layout, compile_kernels
 from ..rheology import kernels
@@ -41,11 +41,19 @@ class CreepingSolution:
     strain: np.ndarray        # (n_Q, s) γ (weighted strain rate)
     statistics: dict
     timings: dict
+    cell_fields: dict = field(default_factory=dict)   # written beside stress and pressure
 
 
 def stress_scale(rheology):
     """η_r = 2/Re, the viscous stress of a unit strain rate (rheology.law)."""
     return 2.0 / rheology["re"]
+
+
+def boundary_data(case):
+    """The case's boundary tables with ``traction = "reference"`` replaced by
+    σ_ext(x) of its closed form (what :func:`assembly.discretise` takes)."""
+    return {name: {**bc, "traction": reference.reference_stress(case)} if bc.get("traction") == "reference" else bc
+            for name, bc in case["boundary"].items()}
 
 
 def discretise_case(case):
@@ -54,7 +62,7 @@ def discretise_case(case):
     rheo = case["rheology"]
     disc = assembly.discretise(meshes.build(case["mesh"]), case["discretisation"]["element"], re=rheo["re"],
                                bulk=rheo["bulk"], gravity=case["forcing"]["gravity"],
-                               boundaries=case["boundary"])
+                               boundaries=boundary_data(case))
     return disc, dirichlet.eliminate_dirichlet(disc)
 
 

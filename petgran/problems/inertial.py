@@ -22,7 +22,7 @@ from .. import meshes, options
 from ..fem import assembly, dirichlet, postprocess
 from ..fem.characteristics import Characteristics
 from ..rheology.mu_of_i import MuOfI
-from .creeping import CreepingProblem
+from .creeping import CreepingProblem, boundary_data
 
 # A step starts from the previous step's λ: the secant prediction of the Cadoux loop
 # blew up there (silo D = 1, step 34: FB 2e-2 to 3e6 in ten iterations); the folded
@@ -55,7 +55,7 @@ class InertialProblem:
         start = time.perf_counter()
         self.disc = assembly.discretise(meshes.build(case["mesh"]), case["discretisation"]["element"],
                                         re=rheology["re"], bulk=rheology["bulk"],
-                                        gravity=case["forcing"]["gravity"], boundaries=case["boundary"],
+                                        gravity=case["forcing"]["gravity"], boundaries=boundary_data(case),
                                         inverse_dt=1.0 / self.dt)
         system = dirichlet.eliminate_dirichlet(self.disc)
         self.characteristics = Characteristics(self.disc.basis)

@@ -1,0 +1,96 @@
+"""The viscosity η = |D(u)| of the Bagnold scene (§6.1.3), by a fixed point on creeping solves.
+
+The paper replaces 1/Re by η(x) = |D(u)(x)| to obtain the 3/2 power of the
+Bagnold profile, and solves by a fixed point on η ("a dozen or so of
+iterations").  Each iteration is a creeping solve (§4) with A assembled for
+the current η at A's quadrature points, followed by
+
+    η ← (1 − ω) η + ω |D(u)|,    ω = viscosity.relaxation (0.5).
+
+The plain update (ω = 1) does not converge: in a sheared layer equilibrium
+fixes η u' = s(1 − y), so |D(u)| = u'/2 = s(1 − y)/(2η) and η ↦ s(1 − y)/(2η)
+is a 2-cycle.  With ω = 1/2 the update is Heron's iteration for
+η = √(s(1 − y)/2): quadratic once close, halving the error at worst.  The
+first iterate is η = 1/Re, the constant-viscosity solution.  The fixed point
+stops when ‖u_k − u_{k−1}‖∞ ≤ tol ‖u_k‖∞ (a velocity change, since the
+velocity is what is measured), and after its first solve when that one
+does not flow, ‖u‖∞ ≤ rigid ‖A⁻¹l‖∞ (A⁻¹l: the same load without any
+stress, at η = 1/Re; rigid = 1e-3 by default): u = 0 then solves the problem
+whatever η, and iterating would only amplify the solver's noise as η → 0.
+Near arctan μ that noise is what decides: at FB < 1e-4 on the h = 1/8 layer
+the first solve moves at 6e-4 of ‖A⁻¹l‖∞ at tan α = 0.98μ (at rest), at
+1.7e-2 at 1.02μ (flowing); bench/bagnold/bagnold.md.  H, l and k do not depend on η; A and its
+factorisation are rebuilt at every iteration.
+"""
+import dataclasses
+import time
+
+import numpy as np
+import scipy.sparse.linalg as spla
+from ..errors import ConvergenceError
+from ..fem import dirichlet
+from ..fem.assembly import viscous_form
+from ..fem.postprocess import strain_rate_norm
+from ..rheology import kernels
+from ..linalg.layout import compile_kernels
+from .creeping import CreepingProblem, CreepingSolution, discretise_case
+
+HISTORY_COLUMNS = ("iteration", "velocity_change", "max_velocity", "delassus_products",
+                   "fixed_point_iterations", "stopping_residual", "seconds")
+
+
+def _point_scale(disc, eta):
+    """2η at the constraint points (the law's metric, η_r = 2/Re elsewhere):
+    each cell's mean η, or the domain's mean for continuous stresses."""
+    means = (eta * disc.basis.dx).sum(axis=1) / disc.basis.dx.sum(axis=1)
+    if disc.point_elements is None:
+        return np.full(disc.n_points, 2.0 * float(np.mean(means)))
+    return 2.0 * means[disc.point_elements]
+
+
+def solve_rate_viscosity(case, comm=None):
+    """Solve the creeping ``case`` with η = |D(u)| by the fixed point above;
+    the statistics are the last solve's, with the fixed point's history, and
+    count every iteration's Delassus products."""
+    kernels.compile_all()
+    compile_kernels()
+    control = case["viscosity"]
+    start = time.perf_counter()
+    disc, system = discretise_case(case)
+    timings = {"assembly": time.perf_counter() - start, "setup": 0.0, "solve": 0.0}
+    basis, omega = disc.basis, control["relaxation"]
+    eta = np.full(basis.dx.shape, 1.0 / case["rheology"]["re"])
+    free_speed = float(np.abs(spla.spsolve(system[0].tocsc(), system[2])).max())
+    velocity, stress, history, products = None, None, [], 0
+    for iteration in range(1, control["max_it"] + 1):
+        began = time.perf_counter()
+        if iteration > 1:
+            disc = dataclasses.replace(disc, A=viscous_form(basis, eta, case["rheology"]["bulk"]))
+            system = dirichlet.eliminate_dirichlet(disc)
+        problem = CreepingProblem(disc, system, case["rheology"], comm, scale=_point_scale(disc, eta))
+        try:
+            new, stress, strain, statistics = problem.solve(lam0=stress)
+        finally:
+            problem.destroy()
+        timings["setup"] += problem.setup_seconds
+        timings["solve"] += statistics.pop("seconds")
+        products += statistics["delassus_products"] + problem.setup_products
+        top = float(np.abs(new).max())
+        change = float(np.abs(new - velocity).max()) / top if velocity is not None and top > 0 else np.inf
+        velocity = new
+        history.append((iteration, change, top, statistics["delassus_products"] + problem.setup_products,
+                        statistics["fixed_point_iterations"], statistics["stopping_residual"],
+                        time.perf_counter() - began))
+        rigid = iteration == 1 and top <= control["rigid"] * free_speed
+        if rigid or change <= control["tol"]:
+            break
+        eta = (1.0 - omega) * eta + omega * strain_rate_norm(basis, velocity)
+    else:
+        raise ConvergenceError(f"viscosity fixed point: the velocity still changes by {change:.2e} "
+                               f"(viscosity.tol = {control['tol']:g}) after {control['max_it']} iterations")
+    statistics.update(delassus_products=products, viscosity_iterations=len(history),
+                      viscosity_stop="no flow" if rigid else "velocity change",
+                      viscosity_history={name: [row[i] for row in history] for i, name in enumerate(HISTORY_COLUMNS)})
+    cell_eta = (eta * basis.dx).sum(axis=1) / basis.dx.sum(axis=1)
+    return CreepingSolution(disc=disc, velocity=velocity, stress=stress, strain=strain, statistics=statistics,
+                            timings=timings, cell_fields={"viscosity": cell_eta})
