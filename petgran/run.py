@@ -36,10 +36,31 @@ def run_case(case, out):
                        solver=solution.statistics, timings=solution.timings)
     if "reference" in case:
         summary["errors"] = reference.errors(case["reference"]["kind"], disc.basis, solution.velocity, case)
+    if "report" in case:
+        summary.update(_report(case, solution))
     if rank == 0:
         point_data, cell_data = _fields(disc, solution.velocity, solution.stress)
         output.write(out, disc.mesh, point_data, {**cell_data, **solution.cell_fields}, summary)
     return summary
+
+
+def _report(case, solution):
+    """[report]: per boundary the force of the grains on it, from the
+    stresses and from the momentum balance, and the flux ∫ u·n out of it."""
+    disc, u, lam = solution.disc, solution.velocity, solution.stress
+    report = case["report"]
+    known = disc.mesh.boundaries or {}
+    for name in report.get("forces", []) + report.get("fluxes", []):
+        if name not in known:
+            raise InputError(f"report: boundary {name!r} is not on the mesh (mesh boundaries: "
+                             f"{', '.join(sorted(known)) or 'none'})")
+    rheo = case["rheology"]
+    forces = {name: {"from_stress": postprocess.boundary_force(disc, u, lam, name, 1.0 / rheo["re"],
+                                                               rheo["bulk"]).tolist(),
+                     "from_balance": postprocess.boundary_reaction(disc, u, lam, name).tolist()}
+              for name in report.get("forces", [])}
+    fluxes = {name: float(postprocess.flux_functional(disc, name) @ u) for name in report.get("fluxes", [])}
+    return {"forces": forces, "fluxes": fluxes}
 
 
 def _fields(disc, velocity, stress):

@@ -33,6 +33,16 @@ def _reference_values(d, order, points):
     return np.array([element.lbasis(points, i)[0] for i in range(element.doflocs.shape[0])])
 
 
+def point_to_vertex(d, pair):
+    """(d + 1, n_Q): a cell's point values λ_q → the values at its vertices of
+    the stress field λ_h, the P_k d interpolant of the point values
+    (discontinuous stresses: λ_h(x_q) = λ_q, and ∫ λ_h : D(u) is what the rows
+    of H compute, Property 3)."""
+    cpoints, _ = get_quadrature(reference_cell(d), pair.constraint_rule_order)
+    r_inverse = np.linalg.inv(_reference_values(d, pair.stress_order, cpoints).T)
+    return _reference_values(d, pair.stress_order, lagrange(d, 1).doflocs.T).T @ r_inverse
+
+
 def constraint_operator(mesh, pair):
     """H = R^{†T} B (Property 3), the constraint points, their weights and
     elements (None for continuous stresses)."""

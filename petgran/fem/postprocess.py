@@ -13,6 +13,8 @@ from skfem import FacetBasis, LinearForm
 from skfem.helpers import sym_grad
 
 from ..rheology import drucker_prager as rheology
+from .constraints import point_to_vertex
+from .elements import lagrange
 
 
 def vertex_velocity(disc, u):
@@ -73,3 +75,54 @@ def flux_functional(disc, name):
         return sum(v[i] * w.n[i] for i in range(mesh.dim()))
 
     return normal_component.assemble(fbasis)
+
+
+def recovered_stress(disc, lam):
+    """Stress vectors at the vertices, (n_vertices, s): for discontinuous
+    stresses the mean, over the cells around a vertex, of λ_h there (λ_h the
+    P_k d interpolant of the point values).  λ is not unique (W = H A⁻¹ Hᵀ is
+    rank-deficient): λ_h carries modes of ker Hᵀ that change from cell to
+    cell, which the average filters out and a trace on a boundary picks up
+    (the Bagnold bed's force is 2 % off from λ_h, 0.1 % from this field)."""
+    lam = lam.reshape(-1, disc.stress_size)
+    if not disc.pair.discontinuous:
+        return lam
+    t = disc.mesh.t
+    at_vertices = np.einsum("kq,eqc->ekc", point_to_vertex(disc.dim, disc.pair), lam.reshape(t.shape[1], -1, lam.shape[1]))
+    total = np.zeros((disc.mesh.p.shape[1], lam.shape[1]))
+    np.add.at(total, t.T.ravel(), at_vertices.reshape(-1, lam.shape[1]))
+    return total / np.bincount(t.ravel(), minlength=len(total))[:, None]
+
+
+def boundary_force(disc, u, lam, name, viscosity, bulk=1.0):
+    """The force the grains exert on the boundary ``name`` from the stresses:
+    ∫ (χ(λ*) − 2η D^b(u)) n ds with n the outward normal of the grains'
+    domain, i.e. −∫ σ n (the drag F_D = ∫ λ n_O · e_x of §6.3.1, with its
+    viscous part); λ* the P1 field of :func:`recovered_stress`, η =
+    ``viscosity`` (1/Re), D^b = D + (b − 1)/d tr(D) I.  The facets are the
+    straight sides of the mesh, where the boundary is."""
+    mesh, d = disc.mesh, disc.dim
+    order = 2 * disc.pair.velocity_order
+    ubasis = FacetBasis(mesh, disc.basis.elem, facets=mesh.boundaries[name], intorder=order)
+    sbasis = FacetBasis(mesh, lagrange(d, 1), facets=mesh.boundaries[name], intorder=order)
+    vertex = recovered_stress(disc, lam)
+    stress = np.stack([np.asarray(sbasis.interpolate(vertex[:, c])) for c in range(vertex.shape[1])], axis=-1)
+    sigma_lam = np.moveaxis(rheology.chi(stress), (-2, -1), (0, 1))
+    strain = np.asarray(sym_grad(ubasis.interpolate(u)))
+    trace = np.trace(strain, axis1=0, axis2=1)
+    viscous = 2.0 * viscosity * (strain + (bulk - 1.0) / d * trace * np.eye(d)[:, :, None, None])
+    traction = np.einsum("ij...,j...->i...", sigma_lam - viscous, np.asarray(ubasis.normals))
+    return np.einsum("ifq,fq->i", traction, ubasis.dx)
+
+
+def boundary_reaction(disc, u, lam, name):
+    """The same force from the discrete momentum balance: minus the residual
+    of (35a), −(A u − l − Hᵀλ) with A, l and H before the Dirichlet
+    elimination, summed per component over the boundary's velocity dofs
+    (where u is given): the force the walls exert on the grains through the
+    test functions of those dofs, reversed.  Over all Dirichlet boundaries
+    these sum to gravity plus the surface forces: the whole domain's balance."""
+    residual = disc.A @ u - disc.l - disc.H.T @ np.ravel(lam)
+    d = disc.dim
+    dofs = disc.basis.get_dofs(name)
+    return np.array([-residual[dofs.all(f"u^{c + 1}")].sum() for c in range(d)])

@@ -8,7 +8,9 @@ from the closed form of ``[reference]``), ``pressure``: surface forces; a mesh
 boundary not listed is traction-free), ``[reference]`` (``kind``: a closed
 form to measure errors against), ``[viscosity]`` (``law = "strain_rate"``:
 η = |D(u)| in place of 1/Re, by a fixed point from η = 1/Re with
-``relaxation``, ``tol``, ``max_it``, ``rigid``: the Bagnold scene, §6.1.3), ``[time]`` (``dt``, ``final_time``,
+``relaxation``, ``tol``, ``max_it``, ``rigid``: the Bagnold scene, §6.1.3),
+``[report]`` (``forces``, ``fluxes``: lists of boundary names whose force from
+the grains and flux ∫ u·n a creeping run reports), ``[time]`` (``dt``, ``final_time``,
 ``steady_window``, ``steady_tol``, ``output_every``, ``checkpoint_every``:
 an inertial run, §5, where ``re = inf`` is allowed: 1/Re = 0), ``[mu_i]`` (``mu_s``, ``delta_mu``, ``i0``,
 ``grain`` = d_p/L: the μ(I) rheology, §6.2.2) and ``[solver]`` (``tol``, ``residual``,
@@ -40,6 +42,7 @@ SCHEMA = {
     "time": {"dt", "final_time", "steady_window", "steady_tol", "output_every", "checkpoint_every"},
     "mu_i": {"mu_s", "delta_mu", "i0", "grain"},
     "viscosity": {"law", "relaxation", "tol", "max_it", "rigid"},
+    "report": {"forces", "fluxes"},
 }
 VISCOSITY_LAWS = ("constant", "strain_rate")
 VISCOSITY_DEFAULTS = {"law": "constant", "relaxation": 0.5, "tol": 1e-4, "max_it": 50, "rigid": 1e-3}
@@ -92,7 +95,8 @@ def validate(case):
     for key, value in full["mesh"].items():
         if key != "kind":
             full["mesh"][key] = meshes.check_value(kind, key, value)
-    for table in ("discretisation", "rheology", "forcing", "reference", "solver", "time", "mu_i", "viscosity"):
+    for table in ("discretisation", "rheology", "forcing", "reference", "solver", "time", "mu_i", "viscosity",
+                  "report"):
         if table in full:
             if not isinstance(full[table], dict):
                 raise InputError(f"{table} must be a table")
@@ -136,6 +140,11 @@ def validate(case):
             _check_traction(full, name, bc["traction"])
     if "viscosity" in full:
         _validate_viscosity(full)
+    for key, names in full.get("report", {}).items():
+        if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+            raise InputError(f"report.{key} must be a list of boundary names, got {names!r}")
+    if "report" in full and "time" in full:
+        raise InputError("[report] is reported by creeping runs; an inertial run reports its discharge")
     if "time" in full:
         _validate_time(full)
     if "mu_i" in full:
