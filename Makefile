@@ -55,6 +55,11 @@ case-silo-contrast: setup
 case-bagnold: setup
 	$(PY) scripts/bagnold.py --out $(OUT)/bagnold
 
+# Flow past a cylinder (§6.3, Fig. 13-14): drag against Froude number for three diameters, and the fields,
+# in $(OUT)/cylinder (about 4 min)
+case-cylinder: setup
+	$(PY) scripts/cylinder.py --out $(OUT)/cylinder
+
 # App. B (Fig. 16-18): creeping against inertial fields, mu 0.3, Re 100, in $(OUT)/silo_fields
 case-silo-fields: setup
 	$(PY) scripts/silo_fields.py --out $(OUT)/silo_fields

@@ -49,11 +49,6 @@ def _report(case, solution):
     stresses and from the momentum balance, and the flux ∫ u·n out of it."""
     disc, u, lam = solution.disc, solution.velocity, solution.stress
     report = case["report"]
-    known = disc.mesh.boundaries or {}
-    for name in report.get("forces", []) + report.get("fluxes", []):
-        if name not in known:
-            raise InputError(f"report: boundary {name!r} is not on the mesh (mesh boundaries: "
-                             f"{', '.join(sorted(known)) or 'none'})")
     rheo = case["rheology"]
     forces = {name: {"from_stress": postprocess.boundary_force(disc, u, lam, name, 1.0 / rheo["re"],
                                                                rheo["bulk"]).tolist(),

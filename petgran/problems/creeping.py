@@ -60,7 +60,13 @@ def discretise_case(case):
     """The mesh and discretisation of ``case`` and its system (A, H, l, k)
     with the Dirichlet values eliminated."""
     rheo = case["rheology"]
-    disc = assembly.discretise(meshes.build(case["mesh"]), case["discretisation"]["element"], re=rheo["re"],
+    mesh = meshes.build(case["mesh"])
+    known = mesh.boundaries or {}
+    for name in sum(case.get("report", {}).values(), []):
+        if name not in known:
+            raise InputError(f"report: boundary {name!r} is not on the mesh (mesh boundaries: "
+                             f"{', '.join(sorted(known)) or 'none'})")
+    disc = assembly.discretise(mesh, case["discretisation"]["element"], re=rheo["re"],
                                bulk=rheo["bulk"], gravity=case["forcing"]["gravity"],
                                boundaries=boundary_data(case))
     return disc, dirichlet.eliminate_dirichlet(disc)
