@@ -24,6 +24,8 @@ import time
 
 import numpy as np
 
+from petgran.io.output import machine
+
 CASE = "cases/bagnold.toml"
 MU = 0.5
 SLOPES = (0.9, 1.1, 1.3, 1.5)               # tan α / μ
@@ -117,6 +119,7 @@ def main():
     fig.savefig(os.path.join(args.out, "fig7.png"), dpi=110)
 
     lines = ["# Bagnold layer on an incline (§6.1.3, Fig. 7)", "",
+             "Machine: {cpu}, {cores} cores.".format(**machine()), "",
              f"`python scripts/bagnold.py --out {args.out} --h {args.h}` (cases/bagnold.toml: μ = 0.5, "
              f"P2-P1d on the unit square, h = {args.h}, FB < 1e-4 per solve, viscosity fixed point stopped at "
              "a relative velocity change ≤ 1e-4, or after its first solve if that one does not flow).", "",

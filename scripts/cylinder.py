@@ -28,6 +28,8 @@ import time
 
 import numpy as np
 
+from petgran.io.output import machine
+
 CASE = "cases/cylinder.toml"
 DIAMETERS = (0.125, 0.1875, 0.25)
 PRESSURES = (0.0, 0.1, 0.2, 0.3)
@@ -170,6 +172,7 @@ def main():
     everything = rows + jammed + [field_row]
     reused = sum(r["reused"] for r in everything)
     lines = ["# Flow past a cylinder (§6.3, Fig. 13–14)", "",
+             "Machine: {cpu}, {cores} cores.".format(**machine()), "",
              f"`python scripts/cylinder.py --out {args.out}` (cases/cylinder.toml, h_min = D/80 on the cylinder, "
              f"FB < 1e-3; {total:.0f} s in all, {args.jobs} runs at a time"
              + (f", {reused} of {len(everything)} runs from an earlier invocation" if reused else "")

@@ -34,7 +34,7 @@ def fastest():
 
 def test_drag_two_ways_and_the_whole_balance(fastest):
     """The drag from the recovered stress on the cylinder and from the discrete
-    momentum balance agree (4 % on this coarse mesh, 0.8 % at h_min = 1/320:
+    momentum balance agree (1.8 % on this coarse mesh, 0.8 % at h_min = D/80:
     bench/cylinder); the forces of the grains on the cylinder and the walls,
     from the balance, add up to gravity plus the outlet's pressure force."""
     case, solution = fastest

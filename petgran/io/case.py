@@ -9,9 +9,9 @@ boundary not listed is traction-free), ``[reference]`` (``kind``: a closed
 form to measure errors against), ``[viscosity]`` (``law = "strain_rate"``:
 η = |D(u)| in place of 1/Re, by a fixed point from η = 1/Re with
 ``relaxation``, ``tol``, ``max_it``, ``rigid``: the Bagnold scene, §6.1.3),
-``[report]`` (``forces``, ``fluxes``: lists of boundary names whose force from
-the grains and flux ∫ u·n a creeping run reports), ``[time]`` (``dt``, ``final_time``,
-``steady_window``, ``steady_tol``, ``output_every``, ``checkpoint_every``:
+``[report]`` (``forces``, ``fluxes``: lists of boundary names whose force
+from the grains and flux ∫ u·n a creeping run reports), ``[time]`` (``dt``,
+``final_time``, ``steady_window``, ``steady_tol``, ``output_every``, ``checkpoint_every``:
 an inertial run, §5, where ``re = inf`` is allowed: 1/Re = 0), ``[mu_i]`` (``mu_s``, ``delta_mu``, ``i0``,
 ``grain`` = d_p/L: the μ(I) rheology, §6.2.2) and ``[solver]`` (``tol``, ``residual``,
 ``max_it``: the stopping test, and ``options``: raw PETSc options; the

@@ -11,13 +11,12 @@ back through meshio, so that this mesh and a user's own gmsh mesh
 (``kind = "gmsh"``) take the same road to scikit-fem.
 """
 import math
-import numbers
 import os
 import tempfile
 
 from ..errors import InputError
 from .gmsh_file import read_msh
-from .graded_silo import _DEBIAN_LIBRARIES, _OPTIONS
+from .graded_silo import _DEBIAN_LIBRARIES, _OPTIONS, _check_finite
 
 _WRITE_OPTIONS = {"Mesh.MshFileVersion": 4.1, "Mesh.Binary": 0}
 
@@ -26,11 +25,7 @@ def _validated(length, width, diameter, center, h_min, h_max, grading):
     """(center, h_min) with their defaults, or an InputError."""
     given = {"length": length, "width": width, "diameter": diameter, "center": center,
              "h_min": h_min, "h_max": h_max, "grading": grading}
-    for name, value in given.items():
-        if value is None and name in ("center", "h_min"):
-            continue
-        if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
-            raise InputError(f"cylinder channel {name} must be a finite number, got {value!r}")
+    _check_finite("cylinder channel", given, ("center", "h_min"))
     center = length / 2 if center is None else center
     h_min = diameter / 20 if h_min is None else h_min
     for name, value in {**given, "center": center, "h_min": h_min}.items():

@@ -42,10 +42,10 @@ def _group_cells(msh, name, tag, dim, path):
 def read_msh(path):
     """MeshTri of the triangles of a gmsh file: those of its 2D physical groups
     (all of them if it has none), nodes used by no triangle dropped, each
-    triangle's vertices sorted (skfem's default, which P3/P4 edge dofs
-    need).  Each 1D physical group becomes
-    the boundary of its name, its line elements looked up among the mesh's
-    facets.  A relative ``path`` is relative to the current working directory.
+    triangle's vertices sorted (skfem's default, which P3/P4 edge dofs need).
+    Each 1D physical group becomes the boundary of its name, its line
+    elements looked up among the mesh's facets.  A relative ``path`` is
+    relative to the current working directory.
     """
     path = pathlib.Path(path)
     if not path.is_file():

@@ -37,15 +37,21 @@ _OPTIONS = {
 }
 
 
+def _check_finite(label, given, optional):
+    """An InputError naming the first value of ``given`` that is not a finite
+    number (None is allowed for the names in ``optional``: a default)."""
+    for name, value in given.items():
+        if value is None and name in optional:
+            continue
+        if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
+            raise InputError(f"{label} {name} must be a finite number, got {value!r}")
+
+
 def _validated(width, height, outlet, extension, h_min, h_max, radius, grading):
     """(h_min, radius) with their defaults from the outlet, or an InputError."""
     given = {"width": width, "height": height, "outlet": outlet, "extension": extension,
              "h_min": h_min, "h_max": h_max, "radius": radius, "grading": grading}
-    for name, value in given.items():
-        if value is None and name in ("h_min", "radius"):
-            continue
-        if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
-            raise InputError(f"graded silo {name} must be a finite number, got {value!r}")
+    _check_finite("graded silo", given, ("h_min", "radius"))
     h_min = outlet / 10 if h_min is None else h_min
     radius = outlet if radius is None else radius
     for name, value in {**given, "h_min": h_min, "radius": radius}.items():

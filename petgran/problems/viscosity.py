@@ -19,14 +19,15 @@ stress, at η = 1/Re; rigid = 1e-3 by default): u = 0 then solves the problem
 whatever η, and iterating would only amplify the solver's noise as η → 0.
 Near arctan μ that noise is what decides: at FB < 1e-4 on the h = 1/8 layer
 the first solve moves at 6e-4 of ‖A⁻¹l‖∞ at tan α = 0.98μ (at rest), at
-1.7e-2 at 1.02μ (flowing); bench/bagnold/bagnold.md.  H, l and k do not depend on η; A and its
-factorisation are rebuilt at every iteration.
+1.7e-2 at 1.02μ (flowing); bench/bagnold/bagnold.md.  H, l and k do not
+depend on η; A and its factorisation are rebuilt at every iteration.
 """
 import dataclasses
 import time
 
 import numpy as np
 import scipy.sparse.linalg as spla
+
 from ..errors import ConvergenceError
 from ..fem import dirichlet
 from ..fem.assembly import viscous_form
@@ -39,10 +40,15 @@ HISTORY_COLUMNS = ("iteration", "velocity_change", "max_velocity", "delassus_pro
                    "fixed_point_iterations", "stopping_residual", "seconds")
 
 
+def _cell_means(basis, eta):
+    """Each cell's mean of η, given at the quadrature points of ``basis``."""
+    return (eta * basis.dx).sum(axis=1) / basis.dx.sum(axis=1)
+
+
 def _point_scale(disc, eta):
     """2η at the constraint points (the law's metric, η_r = 2/Re elsewhere):
     each cell's mean η, or the domain's mean for continuous stresses."""
-    means = (eta * disc.basis.dx).sum(axis=1) / disc.basis.dx.sum(axis=1)
+    means = _cell_means(disc.basis, eta)
     if disc.point_elements is None:
         return np.full(disc.n_points, 2.0 * float(np.mean(means)))
     return 2.0 * means[disc.point_elements]
@@ -91,6 +97,5 @@ def solve_rate_viscosity(case, comm=None):
     statistics.update(delassus_products=products, viscosity_iterations=len(history),
                       viscosity_stop="no flow" if rigid else "velocity change",
                       viscosity_history={name: [row[i] for row in history] for i, name in enumerate(HISTORY_COLUMNS)})
-    cell_eta = (eta * basis.dx).sum(axis=1) / basis.dx.sum(axis=1)
     return CreepingSolution(disc=disc, velocity=velocity, stress=stress, strain=strain, statistics=statistics,
-                            timings=timings, cell_fields={"viscosity": cell_eta})
+                            timings=timings, cell_fields={"viscosity": _cell_means(basis, eta)})
