@@ -51,14 +51,14 @@ case-silo-contrast: setup
 	$(PY) scripts/silo_sweep.py --out $(OUT)/silo_bingham --mu 0 --bi 0.1
 	$(PY) scripts/silo_contrast.py --out $(OUT)/silo_contrast $(OUT)/silo $(OUT)/silo_newtonian $(OUT)/silo_bingham
 
-# The Bagnold layer on an incline (§6.1.3, Fig. 7): profiles against the closed forms, in $(OUT)/bagnold (about 1 min)
+# The Bagnold layer on an incline (§6.1.3, Fig. 7): profiles against the closed forms, in $(OUT)/bagnold_sweep (about 1 min)
 case-bagnold: setup
-	$(PY) scripts/bagnold.py --out $(OUT)/bagnold
+	$(PY) scripts/bagnold.py --out $(OUT)/bagnold_sweep
 
 # Flow past a cylinder (§6.3, Fig. 13-14): drag against Froude number for three diameters, and the fields,
-# in $(OUT)/cylinder (about 4 min)
+# in $(OUT)/cylinder_sweep (about 4 min; out/cylinder is the case's own run)
 case-cylinder: setup
-	$(PY) scripts/cylinder.py --out $(OUT)/cylinder
+	$(PY) scripts/cylinder.py --out $(OUT)/cylinder_sweep
 
 # App. B (Fig. 16-18): creeping against inertial fields, mu 0.3, Re 100, in $(OUT)/silo_fields
 case-silo-fields: setup

@@ -81,7 +81,7 @@ def profile(out):
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", default="out/bagnold")
+    parser.add_argument("--out", default="out/bagnold_sweep")
     parser.add_argument("--h", type=float, default=0.0625, help="mesh size (the case's: 1/16)")
     args = parser.parse_args()
     os.makedirs(args.out, exist_ok=True)

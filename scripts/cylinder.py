@@ -98,7 +98,7 @@ def wake(out, diameter, tol):
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", default="out/cylinder")
+    parser.add_argument("--out", default="out/cylinder_sweep")
     parser.add_argument("--jobs", type=int, default=2, help="runs at a time (each on one core)")
     args = parser.parse_args()
     os.makedirs(args.out, exist_ok=True)
