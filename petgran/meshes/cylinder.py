@@ -16,7 +16,7 @@ import tempfile
 
 from ..errors import InputError
 from .gmsh_file import read_msh
-from .graded_silo import _DEBIAN_LIBRARIES, _OPTIONS, _check_finite
+from .graded_silo import _OPTIONS, _check_finite, _gmsh_model
 
 _WRITE_OPTIONS = {"Mesh.MshFileVersion": 4.1, "Mesh.Binary": 0}
 
@@ -64,25 +64,9 @@ def cylinder_channel(length: float = 4.0, width: float = 1.0, diameter: float = 
         distance = max(math.hypot(x - center, y) - radius, 0.0)
         return min(h_max, h_min + grading * distance)
 
-    try:
-        import gmsh
-    except (ImportError, OSError) as err:   # OSError: a system library of libgmsh is missing
-        raise ImportError(f"cylinder_channel needs gmsh ({err}): pip install gmsh, and on Debian 12 "
-                          f"apt-get install {_DEBIAN_LIBRARIES}") from None
-
     with tempfile.TemporaryDirectory(prefix="petgran_cylinder_") as folder:
         file = os.path.join(folder, "cylinder_channel.msh")
-        # in a caller's gmsh session: a model of our own, the caller's made
-        # current again after it (the options stay set there)
-        own_session = not gmsh.isInitialized()
-        if own_session:
-            gmsh.initialize(readConfigFiles=False, interruptible=False)
-        else:
-            previous = gmsh.model.getCurrent()
-        try:
-            for name, value in {**_OPTIONS, **_WRITE_OPTIONS}.items():
-                gmsh.option.setNumber(name, value)
-            gmsh.model.add("petgran_cylinder_channel")
+        with _gmsh_model("cylinder_channel", {**_OPTIONS, **_WRITE_OPTIONS}) as gmsh:
             geo = gmsh.model.geo
             corners = [geo.addPoint(x, y, 0.0) for x, y in
                        [(0.0, -half), (length, -half), (length, half), (0.0, half)]]
@@ -100,10 +84,4 @@ def cylinder_channel(length: float = 4.0, width: float = 1.0, diameter: float = 
             gmsh.model.mesh.setSizeCallback(size)
             gmsh.model.mesh.generate(2)
             gmsh.write(file)
-        finally:
-            if own_session:
-                gmsh.finalize()
-            else:
-                gmsh.model.remove()
-                gmsh.model.setCurrent(previous)
         return read_msh(file)

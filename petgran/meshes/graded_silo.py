@@ -12,6 +12,7 @@ meshio): nodes, triangles, and the line elements of the curves making up
 ``axis``, ``wall``, ``top`` and ``outlet``, which become the scikit-fem
 boundaries exactly as gmsh meshed them (no geometric test on facets).
 """
+import contextlib
 import math
 import numbers
 
@@ -35,6 +36,35 @@ _OPTIONS = {
     "Mesh.MeshSizeFromCurvature": 0,
     "Mesh.MeshSizeExtendFromBoundary": 0,
 }
+
+
+@contextlib.contextmanager
+def _gmsh_model(name, options=_OPTIONS):
+    """gmsh (imported here: an optional dependency) with a model
+    ``petgran_<name>`` of our own and ``options`` set.  In a caller's gmsh
+    session the caller's model is made current again after it (the options
+    stay set there); otherwise the session is ours and is finalised."""
+    try:
+        import gmsh
+    except (ImportError, OSError) as err:   # OSError: a system library of libgmsh is missing
+        raise ImportError(f"{name} needs gmsh ({err}): pip install gmsh, and on Debian 12 "
+                          f"apt-get install {_DEBIAN_LIBRARIES}") from None
+    own_session = not gmsh.isInitialized()
+    if own_session:
+        gmsh.initialize(readConfigFiles=False, interruptible=False)
+    else:
+        previous = gmsh.model.getCurrent()
+    try:
+        for option, value in options.items():
+            gmsh.option.setNumber(option, value)
+        gmsh.model.add(f"petgran_{name}")
+        yield gmsh
+    finally:
+        if own_session:
+            gmsh.finalize()
+        else:
+            gmsh.model.remove()
+            gmsh.model.setCurrent(previous)
 
 
 def _check_finite(label, given, optional):
@@ -92,23 +122,7 @@ def graded_silo(width: float = 8.0, height: float = 8.0, outlet: float = 1.0, ex
         distance = math.hypot(max(x - half, 0.0), max(y, 0.0))
         return min(h_max, h_min + grading * max(distance - radius, 0.0))
 
-    try:
-        import gmsh
-    except (ImportError, OSError) as err:   # OSError: a system library of libgmsh is missing
-        raise ImportError(f"graded_silo needs gmsh ({err}): pip install gmsh, and on Debian 12 "
-                          f"apt-get install {_DEBIAN_LIBRARIES}") from None
-
-    # in a caller's gmsh session: a model of our own, the caller's made current
-    # again after it (the options above stay set there)
-    own_session = not gmsh.isInitialized()
-    if own_session:
-        gmsh.initialize(readConfigFiles=False, interruptible=False)
-    else:
-        previous = gmsh.model.getCurrent()
-    try:
-        for name, value in _OPTIONS.items():
-            gmsh.option.setNumber(name, value)
-        gmsh.model.add("petgran_graded_silo")
+    with _gmsh_model("graded_silo") as gmsh:
         geo = gmsh.model.geo
         corners = [(0.0, -extension), (half, -extension), (half, 0.0), (width, 0.0),
                    (width, height), (0.0, height)]
@@ -129,12 +143,6 @@ def graded_silo(width: float = 8.0, height: float = 8.0, outlet: float = 1.0, ex
         _, _, triangles = gmsh.model.mesh.getElements(2, surface)
         edges = {name: np.concatenate([gmsh.model.mesh.getElements(1, curve)[2][0] for curve in curves])
                  for name, curves in groups.items()}
-    finally:
-        if own_session:
-            gmsh.finalize()
-        else:
-            gmsh.model.remove()
-            gmsh.model.setCurrent(previous)
 
     # vertices: the nodes of the triangles, numbered in gmsh's tag order
     used, t = np.unique(np.asarray(triangles[0], dtype=np.int64), return_inverse=True)
