@@ -9,7 +9,7 @@ DEBIAN_PACKAGES := python3-petsc4py python3-mpi4py python3-h5py python3-venv pyt
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 OUT ?= out
 
-.PHONY: setup test test-serial test-mpi case-poiseuille case-silo case-silo-contrast case-silo-fields case-bagnold case-cylinder bench-inertial convergence bench-table2 bench-fig15 bench-robustness bench-linear clean
+.PHONY: setup test test-serial test-mpi case-poiseuille case-silo case-silo-contrast case-silo-fields case-bagnold case-cylinder bench-inertial convergence bench-table2 bench-fig15 bench-robustness bench-linear bench-primal-dual clean
 
 setup: $(VENV)/.installed
 
@@ -63,6 +63,10 @@ case-cylinder: setup
 # App. B (Fig. 16-18): creeping against inertial fields, mu 0.3, Re 100, in $(OUT)/silo_fields
 case-silo-fields: setup
 	$(PY) scripts/silo_fields.py --out $(OUT)/silo_fields
+
+# The primal-dual interior point against the default and Clarabel, and its hard cases (QUICK=1: Meshes 1-2)
+bench-primal-dual: setup
+	$(PY) scripts/primal_dual.py --out bench/primal_dual $(if $(QUICK),--quick)
 
 # The inner path and the per-step tolerance of an inertial step, D = 0.5 to steady discharge (about 45 min)
 bench-inertial: setup

@@ -161,8 +161,11 @@ def _run(case, out):
                      if "viscosity_iterations" in stats else "")
         last = " in the last" if viscosity else ""
         if _rank() == 0:
-            print(f"petgran: converged in {viscosity}{stats['fixed_point_iterations']} fixed-point iterations{last} "
-                  f"({stats['delassus_products']} Delassus products, "
+            work = (f"{stats['fixed_point_iterations']} interior-point iterations{last} ({stats['factorisations']} "
+                    "factorisations, " if stats.get("solver") == "primal_dual" else
+                    f"{stats['fixed_point_iterations']} fixed-point iterations{last} "
+                    f"({stats['delassus_products']} Delassus products, ")
+            print(f"petgran: converged in {viscosity}{work}"
                   f"{stats['stopping_residual_kind'].replace('_', '-')} residual "
                   f"{stats['stopping_residual']:.2e} < {stats['stopping_test']['tol']:.0e}) in "
                   f"{time.perf_counter() - start:.2f} s" + (f"; {shown}" if shown else "") + f"; wrote {out}")

@@ -110,3 +110,19 @@ def test_two_rank_velocity_solvers_from_the_command_line(choice):
     guard.restore()
     assert parallel.statistics["pc_type"] == ("cholesky" if choice.get("petgran_A_pc_type") else "redundant")
     assert all_ranks_agree(relative_difference(parallel.velocity, serial.velocity) <= SOLVER_TOLERANCE)
+
+
+def test_parallel_primal_dual_interior_point_is_the_serial_one(petsc_options):
+    """The primal-dual interior point on two ranks (MUMPS LU): the same
+    iterates as on one (UMFPACK) up to rounding, so the same velocity."""
+    from conftest import CASES
+    from petgran.io import case as cases
+    petsc_options.set("petgran_solver", "primal_dual")
+    petsc_options.set("petgran_tol", 1e-4)
+    case = cases.load(CASES / "silo_creeping.toml", [])
+    parallel = solve_creeping(case, comm=WORLD)
+    serial = solve_creeping(case, comm=PETSc.COMM_SELF)
+    assert parallel.statistics["ranks"] == WORLD.getSize()
+    assert parallel.statistics["fischer_burmeister_residual"] < 1e-4
+    assert abs(parallel.statistics["primal_dual_iterations"] - serial.statistics["primal_dual_iterations"]) <= 3
+    assert all_ranks_agree(relative_difference(parallel.velocity, serial.velocity) < 1e-4)

@@ -27,10 +27,12 @@ from ..rheology.law import Law
 from ..solvers.cadoux import CadouxSolver, FOLD_HISTORY_COLUMNS, HISTORY_COLUMNS, StoppingTest
 from ..solvers.inner import inner_solver
 from ..solvers.interior_point import solve_primal
+from ..solvers.primal_dual import PrimalDualSolver
 
-SOLVERS = ("projected_gradient", "interior_point")
+SOLVERS = ("projected_gradient", "primal_dual", "interior_point")
 SOLVER = options.declare("petgran_", "solver", str, SOLVERS[0], "creeping-flow solver: the dual Cadoux fixed "
-                         "point with the TAO inner solver, or the primal SOCP (Alg. 3) with Clarabel", SOLVERS)
+                         "point with the TAO inner solver, petgran's primal-dual interior point on (u, lambda) "
+                         "(Bi = 0), or the primal SOCP (Alg. 3) with Clarabel", SOLVERS)
 
 
 @dataclass
@@ -99,16 +101,15 @@ class CreepingProblem:
             self.test = StoppingTest(self.law.fb_defined)
             self.rheology = rheology
             self.setup_products = self.setup_ksp_iterations = 0
+        elif self.kind == "primal_dual":
+            self._distribute(disc, A, H, rheology, scale)
+            self.test = StoppingTest(self.law.fb_defined)
+            self.primal_dual = PrimalDualSolver(self.A, self.H, self.law, self.test, disc.stress_size)
+            self.setup_products = self.setup_ksp_iterations = 0
         else:
-            d = disc.dim
-            self.layout = Layout.build(disc.basis.doflocs[:, ::d].T, disc.point_coords, disc.stress_size,
-                                       self.comm)
-            self.A = self.layout.matrix(A, "velocity", "velocity")
-            self.H = self.layout.matrix(H, "stress", "velocity")
+            self._distribute(disc, A, H, rheology, scale)
             self.ksp = velocity_solver(self.A)
             self.W, self.delassus = delassus_operator(self.H, self.ksp)
-            self.law = Law(rheology["mu"], rheology["bi"], self.layout.local_points(disc.point_weights),
-                           self.layout.local_points(scale) if np.ndim(scale) else scale, self.comm)
             self.tao, self.inner = inner_solver(self.W, self.law, self.comm, fold=False,
                                                 stiffened=partial(stiffened_delassus, self.A, self.H)
                                                 if stiffened else None)
@@ -117,6 +118,15 @@ class CreepingProblem:
             self.test = self.cadoux.test
             self.setup_products, self.setup_ksp_iterations = self._counts()
         self.setup_seconds = time.perf_counter() - start
+
+    def _distribute(self, disc, A, H, rheology, scale):
+        """The layout, the PETSc copies of A and H and the law at the owned points."""
+        d = disc.dim
+        self.layout = Layout.build(disc.basis.doflocs[:, ::d].T, disc.point_coords, disc.stress_size, self.comm)
+        self.A = self.layout.matrix(A, "velocity", "velocity")
+        self.H = self.layout.matrix(H, "stress", "velocity")
+        self.law = Law(rheology["mu"], rheology["bi"], self.layout.local_points(disc.point_weights),
+                       self.layout.local_points(scale) if np.ndim(scale) else scale, self.comm)
 
     def _counts(self):
         """Delassus products and their KSP iterations so far: W's and those
@@ -138,6 +148,8 @@ class CreepingProblem:
         k = k_sys if k is None else k
         if self.kind == "interior_point":
             return self._interior_point(l, k)
+        if self.kind == "primal_dual":
+            return self._primal_dual(l, k)
         layout = self.layout
         start = time.perf_counter()
         products, ksp_before = self._counts()
@@ -183,6 +195,27 @@ class CreepingProblem:
                           delassus_products=0, ranks=1, seconds=time.perf_counter() - start)
         return u, lam, gamma.reshape(lam.shape), statistics
 
+    def _primal_dual(self, l, k):
+        layout, start = self.layout, time.perf_counter()
+        l_p, k_p = layout.vector(l, "velocity"), layout.vector(k, "stress")
+        try:
+            stats, u, lam, gamma = self.primal_dual.solve(l_p, k_p)
+        finally:
+            l_p.destroy(), k_p.destroy()
+        s = self.disc.stress_size
+        statistics = self._statistics(stats, lam, gamma)
+        velocity = layout.gather(u, "velocity")
+        stress = layout.gather(lam, "stress").reshape(-1, s)
+        strain = layout.gather(gamma, "stress").reshape(-1, s)
+        ksp = self.primal_dual.ksp
+        statistics.update(solver="primal_dual", primal_dual_iterations=stats.iterations,
+                          factorisations=stats.inner_iterations, delassus_products=0,
+                          pc_type=ksp.getPC().getType(), factor_package=ksp.getPC().getFactorSolverType(),
+                          ranks=self.comm.getSize(), seconds=time.perf_counter() - start)
+        for vec in (u, lam, gamma):
+            vec.destroy()
+        return velocity, stress, strain, statistics
+
     def _statistics(self, stats, lam, gamma):
         law = self.law
         return {
@@ -200,7 +233,10 @@ class CreepingProblem:
         }
 
     def destroy(self):
-        if self.kind != "interior_point":
+        if self.kind == "primal_dual":
+            self.primal_dual.destroy()
+            self.A.destroy(), self.H.destroy()
+        elif self.kind != "interior_point":
             stiffened = (self.inner.V, self.inner.V_context.ksp) if self.inner.V else ()
             for obj in (self.tao, self.W, self.ksp, *stiffened, self.A, self.H):
                 obj.destroy()

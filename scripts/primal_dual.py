@@ -1,0 +1,104 @@
+"""The primal-dual interior point against the first-order default and Clarabel, on the silo.
+
+    python scripts/primal_dual.py --out bench/primal_dual [--quick]
+
+Runs ``cases/silo_creeping.toml`` (μ = 0.5, Re = 1, Table 2) with
+``-petgran_solver primal_dual`` at FB < 1e-6 on Meshes 1-4 beside the
+default (folded ADMM) at FB < 1e-2, in the same run; Mesh 1 at FB < 1e-4
+with both interior points (petgran's and Clarabel's Alg. 3); and the hard
+cases at FB < 1e-6 on Mesh 1 (μ = 0.9 and 1, Re = 1000 and 0.001, two
+ranks).  Writes OUT/primal_dual.md and .json: per run the iterations,
+the factorisations or Delassus products, the solve time and the final
+residual, or why it stopped.  --quick: Meshes 1-2 only.
+"""
+import argparse
+import json
+import os
+import subprocess
+import sys
+
+from petgran.io.output import machine
+
+CASE = "cases/silo_creeping.toml"
+MESHES = {1: 670, 2: 2703, 3: 10403, 4: 41509}
+MPIEXEC = ["mpiexec", "-n", "2"]
+MPI_ENV = {"OMPI_ALLOW_RUN_AS_ROOT": "1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1",
+           "OMPI_MCA_rmaps_base_oversubscribe": "1"}
+
+
+def run(name, out, sets=(), opts=(), ranks=1):
+    """One ``petgran run``; its summary's figures (or its failure)."""
+    directory = os.path.join(out, "runs", name)
+    command = [sys.executable, "-m", "petgran.cli", "run", CASE, "--out", directory]
+    for assignment in sets:
+        command += ["--set", assignment]
+    command += list(opts)
+    if ranks > 1:
+        command = MPIEXEC + command
+    done = subprocess.run(command, capture_output=True, text=True, env={**os.environ, **MPI_ENV})
+    with open(os.path.join(directory, "summary.json")) as f:
+        summary = json.load(f)
+    solver = summary.get("solver", {})
+    row = {"name": name, "ranks": ranks, "options": " ".join(opts), "sets": list(sets),
+           "status": done.returncode, "message": done.stdout.strip().splitlines()[-1] if done.stdout.strip() else
+           done.stderr.strip().splitlines()[-1],
+           "solver": solver.get("solver"), "iterations": solver.get("fixed_point_iterations"),
+           "factorisations": solver.get("factorisations"), "delassus_products": solver.get("delassus_products"),
+           "interior_point_iterations": solver.get("interior_point_iterations"),
+           "residual": solver.get("stopping_residual"), "solve_seconds": summary.get("timings", {}).get("solve")}
+    print(f"{name:40s} status {row['status']} iterations {row['iterations']} residual {row['residual']} "
+          f"solve {row['solve_seconds']}", flush=True)
+    return row
+
+
+def table(rows):
+    lines = ["| run | ranks | solver | iterations | factorisations / products | solve (s) | residual | status |",
+             "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        work = r["factorisations"] if r["solver"] == "primal_dual" else (
+            r["interior_point_iterations"] if r["solver"] == "interior_point" else r["delassus_products"])
+        residual = f"{r['residual']:.2e}" if r["residual"] is not None else "-"
+        seconds = f"{r['solve_seconds']:.2f}" if r["solve_seconds"] is not None else "-"
+        status = "converged" if r["status"] == 0 else r["message"]
+        lines.append(f"| {r['name']} | {r['ranks']} | {r['solver']} | {r['iterations']} | {work} | {seconds} | "
+                     f"{residual} | {status} |")
+    return "\n".join(lines)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default="bench/primal_dual")
+    parser.add_argument("--quick", action="store_true", help="Meshes 1-2 only")
+    args = parser.parse_args()
+    os.makedirs(args.out, exist_ok=True)
+    pd = ["-petgran_solver", "primal_dual"]
+    rows = []
+    for mesh, vertices in MESHES.items():
+        if args.quick and mesh > 2:
+            break
+        sets = [f"mesh.vertices={vertices}"]
+        rows.append(run(f"mesh {mesh}, default, FB 1e-2", args.out, sets, ["-petgran_tol", "1e-2"]))
+        rows.append(run(f"mesh {mesh}, primal-dual, FB 1e-6", args.out, sets, pd + ["-petgran_tol", "1e-6"]))
+    mesh1 = [f"mesh.vertices={MESHES[1]}"]
+    rows.append(run("mesh 1, primal-dual, FB 1e-4", args.out, mesh1, pd + ["-petgran_tol", "1e-4"]))
+    rows.append(run("mesh 1, Clarabel (Alg. 3), FB 1e-4", args.out, mesh1,
+                    ["-petgran_solver", "interior_point", "-petgran_tol", "1e-4"]))
+    rows.append(run("mesh 1, default, FB 1e-4", args.out, mesh1, ["-petgran_tol", "1e-4"]))
+    hard = {"mu 1": ["rheology.mu=1.0"], "mu 0.9": ["rheology.mu=0.9"], "Re 1000": ["rheology.re=1000.0"],
+            "Re 0.001": ["rheology.re=0.001"]}
+    for label, sets in hard.items():
+        rows.append(run(f"mesh 1, {label}, primal-dual, FB 1e-6", args.out, mesh1 + sets, pd + ["-petgran_tol", "1e-6"]))
+        rows.append(run(f"mesh 1, {label}, default, FB 1e-6", args.out, mesh1 + sets, ["-petgran_tol", "1e-6"]))
+    rows.append(run("mesh 1, primal-dual, FB 1e-6, 2 ranks", args.out, mesh1, pd + ["-petgran_tol", "1e-6"], ranks=2))
+    with open(os.path.join(args.out, "primal_dual.json"), "w") as f:
+        json.dump({"machine": machine(), "rows": rows}, f, indent=1)
+    m = machine()
+    with open(os.path.join(args.out, "primal_dual.md"), "w") as f:
+        f.write(f"# Primal-dual interior point (`python scripts/primal_dual.py --out {args.out}`)\n\n"
+                f"Machine: {m['cpu']}, {m['cores']} cores.  Silo of Table 2 (μ = 0.5, Re = 1, P2-P1d) unless "
+                "named; residual = FB (max over points).\n\n" + table(rows) + "\n")
+    print(table(rows))
+
+
+if __name__ == "__main__":
+    main()
