@@ -13,9 +13,9 @@ from petgran.problems.creeping import solve_creeping
 from petgran.solvers.primal_dual import nesterov_todd, step_to_boundary
 
 SILO = CASES / "silo_creeping.toml"
-# Mesh 1 from a cold start: 54 iterations to FB < 1e-6 on an Intel Xeon
+# Mesh 1 from a cold start: 34 iterations to FB < 1e-6 on an Intel Xeon
 # (bench/primal_dual); the bound leaves room for another CPU's rounding
-ITERATION_BOUND = 80
+ITERATION_BOUND = 50
 
 
 def silo(*overrides):
@@ -79,8 +79,8 @@ def test_the_velocity_is_the_clarabel_baseline_one():
 
 
 def test_nearly_rigid_friction_stops_early_saying_why(petsc_options):
-    """μ = 1: this interior point loses centrality near FB 0.16 (a known limit,
-    issue 17); it must stop well before its budget with the reason."""
+    """μ = 1: this interior point stalls near FB 0.15 (a known limit, issue 17);
+    it must stop well before its budget with the reason."""
     petsc_options.set("petgran_solver", "primal_dual")
     petsc_options.set("petgran_tol", 1e-6)
     with pytest.raises(ConvergenceError, match="primal-dual interior point did not converge.*(stagnated|step)"):

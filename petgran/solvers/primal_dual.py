@@ -1,31 +1,31 @@
 """petgran's primal–dual interior point on (u, λ): problem (35) at once, no Cadoux loop.
 
-With Bi = 0 < μ the law at a point is λ ∈ K_μ ⟂ γ̂ ∈ K_{1/μ}, γ̂ = γ + μ‖γ_T‖e_N
-(Corollary 1).  Over Lorentz cones L = {x_0 ≥ ‖x_T‖}, with G = diag(μ, 1, …, 1)
-and the norm of the De Saxcé shift as a conic variable t, (35) reads
+With Bi = 0 < μ the law at a point (13, Corollary 1) is Coulomb's law with
+the pressure as normal force: λ_N ≥ 0 ⟂ γ_N ≥ 0, and λ_T = −μλ_N γ_T/‖γ_T‖
+where γ_T ≠ 0, ‖λ_T‖ ≤ μλ_N.  Over the Lorentz cone L = {x_0 ≥ ‖x_T‖}
+it is a second-order-cone complementarity without the De Saxcé shift
+(Kanno, Martins & Pinto da Costa 2006), with a free unknown t per point:
 
-    A u − Hᵀλ = l                                  (35a)
-    y = Gλ,            y ∈ L  ⟺  λ ∈ K_μ
-    Gν = ξ(γ + μ t e_N), ν ∈ L  ⟺  γ̂ ∈ K_{1/μ}        (γ = Hu + k, ξ the law's metric)
-    z = (t, ξγ_T) ∈ L,  ζ ∈ L,  ζ_0 = 1
-    y ∘ ν = 0,  z ∘ ζ = 0                            (Jordan products)
+    A u − Hᵀλ = l                                   (35a)
+    a = λ_N ≥ 0  ⟂  b = ξγ_N ≥ 0                      (γ = Hu + k, ξ the law's metric)
+    y = (μλ_N, λ_T) ∈ L  ⟂  z = (t, ξγ_T) ∈ L          (y ∘ z = 0, the Jordan product)
 
-yᵀν = ξλᵀγ̂ is the law's complementarity, and zᵀζ = 0 with ‖ζ_T‖ ≤ 1 forces
-t = ξ‖γ_T‖: the kink of the shift at rigid points (γ_T = 0) becomes a
-complementarity, which the central path smooths.  Everything else is linear,
-so Newton's method on the central path y ∘ ν = z ∘ ζ = τe (Mehrotra's
-predictor–corrector, Nesterov–Todd scaling, as in CVXOPT's cone solvers)
-converges where the nonsmooth reformulations stall.  Each step eliminates
-the pointwise unknowns and solves one sparse system with A's sparsity,
+y ∘ z = 0 puts both on the boundary when both are nonzero, so t = ξ‖γ_T‖
+and λ_T ∥ −γ_T; y interior (‖λ_T‖ < μλ_N, rigid) forces γ_T = 0; a = 0
+forces λ = 0.  Newton's method on the central path ab = τ, y ∘ z = τe
+(Mehrotra's predictor–corrector, Nesterov–Todd scaling for L, as in
+CVXOPT's cone solvers) eliminates the pointwise unknowns and solves one
+sparse system with A's sparsity per step,
 
-    K = A + Hᵀ ξ G⁻¹ Q_y G⁻¹ Ĝ H,   Ĝ = I + μ e_N [0, bᵀ],
+    K = A + Hᵀ D H,   δλ = c − D δγ  (D: one s × s block per point),
 
-Q_y = W_y² the scaling of (y, ν) and b the linearised shift from that of
-(z, ζ).  K is not symmetric (the shift): an LU factorisation (UMFPACK serial,
-MUMPS on several ranks; prefix ``petgran_pd_``), with two steps of iterative
-refinement on the whole linearised system (K's conditioning grows like 1/τ
-at rigid points).  λ is not unique where W = HA⁻¹Hᵀ is rank deficient; the
-central path picks one, u is unique.  Bi = 0 and μ > 0 only.
+not symmetric (the friction bound μλ_N couples λ_N into the tangential
+rows: the law is not monotone), so an LU factorisation (UMFPACK serial,
+MUMPS on several ranks; prefix ``petgran_pd_``), with iterative refinement
+on (35a) (K's conditioning grows like 1/τ at rigid points).  λ is not unique
+where W = HA⁻¹Hᵀ is rank deficient; the central path picks one, u is
+unique.  Bi = 0 and μ > 0 only.  Measured limits (bench/primal_dual): the
+iteration stalls near FB 1e-4 on silo Mesh 2 and near 0.15 at μ ≥ 0.9.
 """
 import time
 
@@ -38,8 +38,7 @@ from ..errors import ConvergenceError, InputError
 from .cadoux import Progress
 
 PREFIX = "petgran_pd_"
-REFINEMENT = options.declare(PREFIX, "refinement", int, 2, "iterative refinement steps on the linearised "
-                             "system per solve")
+REFINEMENT = options.declare(PREFIX, "refinement", int, 2, "iterative refinement steps on (35a) per linear solve")
 BOUNDARY_FRACTION = options.declare(PREFIX, "boundary_fraction", float, 0.99, "fraction of the step to the "
                                     "cone boundary taken, in (0, 1)")
 SMALLEST_STEP = 1e-10        # a step this short means the iteration cannot go on (rounding)
@@ -174,8 +173,6 @@ class PrimalDualSolver:
         law, H, A = self.law, self.H, self.A
         n, s = law.n, self.s
         xi, mu = law.xi, law.mu
-        g_diag = np.ones((n, s))
-        g_diag[:, 0] = mu
         e = np.zeros(s)
         e[0] = 1.0
         progress = Progress("primal-dual interior point", self.test)
@@ -183,15 +180,16 @@ class PrimalDualSolver:
         u, r1 = A.createVecs()
         lam, gamma = H.createVecs()[1], H.createVecs()[1]
         work_u, work_q = u.duplicate(), lam.duplicate()
-        # start: u = A⁻¹l through K = A (D = 0), λ = 0, unit cone points, t inside its cone
+        # start: u = A⁻¹l through K = A (D = 0), λ = 0, unit cone points, t above ‖ξγ_T‖
         self._factor(np.zeros((n, s, s)))
         self.ksp.solve(l, u)
         lam.set(0.0)
-        y, nu, zeta = (np.tile(e, (n, 1)) for _ in range(3))
         H.mult(u, gamma)
         gamma.axpy(1.0, k)
         g = gamma.array.reshape(n, s)
         t = xi * np.linalg.norm(g[:, 1:], axis=1) + 1.0
+        a, b = np.ones(n), np.ones(n)
+        y, z = np.tile(e, (n, 1)), np.tile(e, (n, 1))
         count = self.comm.allreduce(2 * n)
 
         def mult_H(du):
@@ -204,114 +202,116 @@ class PrimalDualSolver:
                 gamma.axpy(1.0, k)
                 g = gamma.array.reshape(n, s)
                 residual = law.residual(self.test.kind, lam, gamma)
+                if not np.isfinite(residual):
+                    raise progress.fail(f" (a non-finite iterate at iteration {it})", "loosen -petgran_tol")
                 if progress.done(it, residual):
                     break
                 lam_b = lam.array.reshape(n, s)
-                z = np.column_stack([t, xi[:, None] * g[:, 1:]])
                 A.mult(u, r1)                                    # r1 = Au − Hᵀλ − l
                 self.Ht.mult(lam, work_u)
                 r1.axpy(-1.0, work_u)
                 r1.axpy(-1.0, l)
-                r2 = xi[:, None] * g - g_diag * nu
-                r2[:, 0] += mu * t
-                r3 = y - g_diag * lam_b
-                r6 = 1.0 - zeta[:, 0]
-                tau = self.comm.allreduce(float(np.sum(y * nu) + np.sum(z * zeta))) / count
+                # residuals of the cone variables' definitions: a = λ_N, b = ξγ_N, y = Gλ, z = (t, ξγ_T)
+                r_a = a - lam_b[:, 0]
+                r_b = b - xi * g[:, 0]
+                r_y = y.copy()
+                r_y[:, 0] -= mu * lam_b[:, 0]
+                r_y[:, 1:] -= lam_b[:, 1:]
+                r_z = z.copy()
+                r_z[:, 0] -= t
+                r_z[:, 1:] -= xi[:, None] * g[:, 1:]
+                tau = self.comm.allreduce(float(np.sum(a * b) + np.sum(y * z))) / count
+                W, W_inv, v = nesterov_todd(y, z)
+                Q = W @ W
+                theta = a / b
 
-                Wy, Wy_inv, vy = nesterov_todd(y, nu)
-                Wz, Wz_inv, vz = nesterov_todd(z, zeta)
-                Qy, Q = Wy @ Wy, Wz @ Wz
-                QTT_inv = np.linalg.inv(Q[:, 1:, 1:])
-                b = _mv(QTT_inv, Q[:, 1:, 0])                   # δt = c_t + bᵀ ξ δγ_T
-                G_hat = np.broadcast_to(np.eye(s), (n, s, s)).copy()
-                G_hat[:, 0, 1:] += mu[:, None] * b
-                M_inv = Qy / (g_diag[:, :, None] * g_diag[:, None, :])     # G⁻¹ Q_y G⁻¹
-                D = xi[:, None, None] * (M_inv @ G_hat)
+                def pointwise(P_a, P_y, dg):
+                    """δλ, δt from a point's linearised equations, given δγ:
+                    δλ_N + θ ξδγ_N = P_a,  Gδλ + Q (δt, ξδγ_T) = P_y."""
+                    dlam = np.empty((n, s))
+                    dlam[:, 0] = P_a - theta * xi * dg[:, 0]
+                    dt = (P_y[:, 0] - mu * dlam[:, 0] - np.sum(Q[:, 0, 1:] * (xi[:, None] * dg[:, 1:]), axis=1)) / Q[:, 0, 0]
+                    dlam[:, 1:] = P_y[:, 1:] - Q[:, 1:, 0] * dt[:, None] - _mv(Q[:, 1:, 1:], xi[:, None] * dg[:, 1:])
+                    return dlam, dt
+
+                # δλ = c − D δγ is affine in δγ: D column by column
+                zero = np.zeros((n, s))
+                c0, _ = pointwise(np.zeros(n), zero, zero)
+                D = np.empty((n, s, s))
+                for j in range(s):
+                    unit = zero.copy()
+                    unit[:, j] = 1.0
+                    D[:, :, j] = c0 - pointwise(np.zeros(n), zero, unit)[0]
                 self._factor(D)
 
-                def reduce(Ra, Rb, Rc, Rd, Re, Rf):
-                    """The linearised system for right-hand sides R (see the module
-                    docstring), pointwise unknowns eliminated: one K solve."""
-                    ct = Re[:, 0] - Q[:, 0, 0] * Rf - np.sum(b * (Re[:, 1:] - Q[:, 1:, 0] * Rf[:, None]), axis=1)
-                    Rb = Rb.copy()
-                    Rb[:, 0] -= mu * ct
-                    c = _mv(M_inv, Rb) + (Rd - Rc) / g_diag
+                def newton_step(p_a, p_y):
+                    P_a = p_a + r_a + theta * r_b
+                    P_y = p_y + r_y + _mv(Q, r_z)
+                    c, _ = pointwise(P_a, P_y, zero)
+                    du = u.duplicate()
+                    rhs = r1.copy()
+                    rhs.scale(-1.0)
                     work_q.array[:] = c.ravel()
                     self.Ht.mult(work_q, work_u)
-                    work_u.axpy(1.0, Ra)
-                    du = u.duplicate()
+                    work_u.axpy(1.0, rhs)
                     self.ksp.solve(work_u, du)
                     self._check_solve()
+                    correction = du.duplicate()
+                    for _ in range(self.refinement):      # on (35a): the pointwise equations are exact
+                        dg = mult_H(du)
+                        dlam, _ = pointwise(P_a, P_y, dg)
+                        A.mult(du, work_u)
+                        work_q.array[:] = dlam.ravel()
+                        defect = rhs.duplicate()
+                        self.Ht.mult(work_q, defect)
+                        defect.aypx(-1.0, work_u)          # Aδu − Hᵀδλ
+                        defect.aypx(-1.0, rhs)             # rhs − (Aδu − Hᵀδλ)
+                        self.ksp.solve(defect, correction)
+                        du.axpy(1.0, correction)
+                        defect.destroy()
+                    correction.destroy(), rhs.destroy()
                     dg = mult_H(du)
-                    dlam = c - _mv(D, dg)
-                    dy = Rc + g_diag * dlam
-                    dnu = (xi[:, None] * _mv(G_hat, dg) - Rb) / g_diag
-                    dt = ct + np.sum(b * xi[:, None] * dg[:, 1:], axis=1)
-                    dzeta = np.column_stack([Rf, _mv(QTT_inv, Re[:, 1:] - Q[:, 1:, 0] * Rf[:, None]
-                                                     - xi[:, None] * dg[:, 1:])])
-                    return [du, dlam, dy, dnu, dt, dzeta]
+                    dlam, dt = pointwise(P_a, P_y, dg)
+                    da = dlam[:, 0] - r_a
+                    db = xi * dg[:, 0] - r_b
+                    dy = np.column_stack([mu * dlam[:, 0], dlam[:, 1:]]) - r_y
+                    dz = np.column_stack([dt, xi[:, None] * dg[:, 1:]]) - r_z
+                    return du, dlam, dt, da, db, dy, dz
 
-                def defect(R, d):
-                    """R minus the linearised system applied to the step d."""
-                    du, dlam, dy, dnu, dt, dzeta = d
-                    dg = mult_H(du)
-                    Ea = R[0].duplicate()
-                    A.mult(du, Ea)
-                    work_q.array[:] = dlam.ravel()
-                    self.Ht.mult(work_q, work_u)
-                    Ea.axpy(-1.0, work_u)
-                    Ea.aypx(-1.0, R[0])
-                    Eb = xi[:, None] * dg - g_diag * dnu
-                    Eb[:, 0] += mu * dt
-                    Ee = np.column_stack([dt, xi[:, None] * dg[:, 1:]]) + _mv(Q, dzeta)
-                    return [Ea, R[1] - Eb, R[2] - (dy - g_diag * dlam), R[3] - (dy + _mv(Qy, dnu)),
-                            R[4] - Ee, R[5] - dzeta[:, 0]]
+                def positive_step(x, d):
+                    """Largest α with x + αd ≥ 0 per entry."""
+                    with np.errstate(divide="ignore"):
+                        return np.where(d < 0, -x / np.where(d < 0, d, -1.0), np.inf)
 
-                def newton_step(py, pz):
-                    Ra = r1.copy()
-                    Ra.scale(-1.0)
-                    R = [Ra, -r2, -r3, py, pz, r6]
-                    d = reduce(*R)
-                    for _ in range(self.refinement):
-                        E = defect(R, d)
-                        correction = reduce(*E)
-                        d[0].axpy(1.0, correction[0])
-                        d[1:] = [x + c for x, c in zip(d[1:], correction[1:])]
-                        E[0].destroy(), correction[0].destroy()
-                    dz = np.column_stack([d[4], xi[:, None] * mult_H(d[0])[:, 1:]])
-                    return d, dz
+                def longest(d):
+                    _, _, _, da, db, dy, dz = d
+                    return self._allmin(np.concatenate([positive_step(a, da), positive_step(b, db),
+                                                        step_to_boundary(y, dy), step_to_boundary(z, dz)]))
 
-                def longest(d, dz):
-                    return self._allmin(np.concatenate([step_to_boundary(y, d[2]), step_to_boundary(nu, d[3]),
-                                                        step_to_boundary(z, dz), step_to_boundary(zeta, d[5])]))
-
-                # predictor (affine scaling): v ∘ (W⁻¹δx + Wδz) = −v ∘ v
-                d, dz = newton_step(_mv(Wy, -vy), _mv(Wz, -vz))
-                a_aff = min(1.0, longest(d, dz))
-                gap = (np.sum((y + a_aff * d[2]) * (nu + a_aff * d[3])) +
-                       np.sum((z + a_aff * dz) * (zeta + a_aff * d[5])))
+                # predictor (affine scaling), then Mehrotra's corrector
+                d = newton_step(-a, _mv(W, -v))
+                a_aff = min(1.0, longest(d))
+                _, _, _, da, db, dy, dz = d
+                gap = np.sum((a + a_aff * da) * (b + a_aff * db)) + np.sum((y + a_aff * dy) * (z + a_aff * dz))
                 sigma = (self.comm.allreduce(float(gap)) / count / tau) ** 3
-
-                def corrector(W, W_inv, v, dx, dw):
-                    rc = -_jordan(v, v) - _jordan(_mv(W_inv, dx), _mv(W, dw)) + sigma * tau * e
-                    return _mv(W, _jordan_solve(v, rc))
-
-                predicted = d
-                d, dz = newton_step(corrector(Wy, Wy_inv, vy, predicted[2], predicted[3]),
-                                    corrector(Wz, Wz_inv, vz, dz, predicted[5]))
-                predicted[0].destroy()
-                alpha = min(1.0, self.fraction * longest(d, dz))
+                rc_a = (-a * b - da * db + sigma * tau) / b
+                rc = -_jordan(v, v) - _jordan(_mv(W_inv, dy), _mv(W, dz)) + sigma * tau * e
+                d[0].destroy()
+                d = newton_step(rc_a, _mv(W, _jordan_solve(v, rc)))
+                alpha = min(1.0, self.fraction * longest(d))
+                du, dlam, dt, da, db, dy, dz = d
                 if not alpha > SMALLEST_STEP:
-                    d[0].destroy()
+                    du.destroy()
                     raise progress.fail(f" (step {alpha:.1e} at complementarity {tau:.1e}: rounding limits the "
                                         "interior point here)", "loosen -petgran_tol")
-                u.axpy(alpha, d[0])
-                lam.array[:] += alpha * d[1].ravel()
-                y += alpha * d[2]
-                nu += alpha * d[3]
-                t += alpha * d[4]
-                zeta += alpha * d[5]
-                d[0].destroy()
+                u.axpy(alpha, du)
+                lam.array[:] += alpha * dlam.ravel()
+                t += alpha * dt
+                a += alpha * da
+                b += alpha * db
+                y += alpha * dy
+                z += alpha * dz
+                du.destroy()
                 stats.inner_iterations = self.factorisations
         finally:
             for vec in (r1, work_u, work_q):
