@@ -3,24 +3,27 @@
     python scripts/primal_dual.py --out bench/primal_dual [--quick]
 
 Runs ``cases/silo_creeping.toml`` (μ = 0.5, Re = 1, Table 2) with
-``-petgran_solver primal_dual`` at FB < 1e-6 on Meshes 1-4 beside the
-default (folded ADMM) at FB < 1e-2, in the same run; Mesh 1 at FB < 1e-4
-with both interior points (petgran's and Clarabel's Alg. 3); and the hard
-cases at FB < 1e-6 on Mesh 1 (μ = 0.9 and 1, Re = 1000 and 0.001, two
-ranks).  Writes OUT/primal_dual.md and .json: per run the iterations,
-the factorisations or Delassus products, the solve time and the final
-residual, or why it stopped.  --quick: Meshes 1-2 only.
+``-petgran_solver primal_dual`` at FB < 1e-6 on Meshes 1-3 beside the
+default (folded ADMM) at FB < 1e-2, in the same run; Mesh 3 at μ = 0.1
+and 0.25 (how the stall depends on μ); Mesh 1 at FB < 1e-4 with both
+interior points (petgran's and Clarabel's Alg. 3) and the default; and
+the hard cases at FB < 1e-6 on Mesh 1 (μ = 0.9 and 1, Re = 1000 and
+0.001, two ranks).  Writes OUT/primal_dual.md and .json: per run the
+iterations, the factorisations, Delassus products or Clarabel iterations,
+the solve time and the residual reached, or why it stopped.  --quick:
+Meshes 1-2 only.
 """
 import argparse
 import json
 import os
+import re
 import subprocess
 import sys
 
 from petgran.io.output import machine
 
 CASE = "cases/silo_creeping.toml"
-MESHES = {1: 670, 2: 2703, 3: 10403, 4: 41509}
+MESHES = {1: 670, 2: 2703, 3: 10403}       # Mesh 4 (41509): hours of LU factorisations at a stall
 MPIEXEC = ["mpiexec", "-n", "2"]
 MPI_ENV = {"OMPI_ALLOW_RUN_AS_ROOT": "1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1",
            "OMPI_MCA_rmaps_base_oversubscribe": "1"}
@@ -42,24 +45,32 @@ def run(name, out, sets=(), opts=(), ranks=1):
     row = {"name": name, "ranks": ranks, "options": " ".join(opts), "sets": list(sets),
            "status": done.returncode, "message": done.stdout.strip().splitlines()[-1] if done.stdout.strip() else
            done.stderr.strip().splitlines()[-1],
-           "solver": solver.get("solver"), "iterations": solver.get("fixed_point_iterations"),
+           "solver": solver.get("solver") or (opts[list(opts).index("-petgran_solver") + 1]
+                                              if "-petgran_solver" in opts else "projected_gradient"),
+           "iterations": solver.get("fixed_point_iterations"),
            "factorisations": solver.get("factorisations"), "delassus_products": solver.get("delassus_products"),
            "interior_point_iterations": solver.get("interior_point_iterations"),
            "residual": solver.get("stopping_residual"), "solve_seconds": summary.get("timings", {}).get("solve")}
+    if done.returncode != 0:           # a failure's summary has no statistics: its message has them
+        reached = re.search(r"residual ([0-9.e+-]+) > .* after (\d+) iterations", row["message"])
+        if reached:
+            row["residual"], row["iterations"] = float(reached.group(1)), int(reached.group(2))
     print(f"{name:40s} status {row['status']} iterations {row['iterations']} residual {row['residual']} "
           f"solve {row['solve_seconds']}", flush=True)
     return row
 
 
 def table(rows):
-    lines = ["| run | ranks | solver | iterations | factorisations / products | solve (s) | residual | status |",
+    lines = ["| run | ranks | solver | iterations | factorisations / products / IP iterations | solve (s) | "
+             "residual reached | status |",
              "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         work = r["factorisations"] if r["solver"] == "primal_dual" else (
             r["interior_point_iterations"] if r["solver"] == "interior_point" else r["delassus_products"])
         residual = f"{r['residual']:.2e}" if r["residual"] is not None else "-"
         seconds = f"{r['solve_seconds']:.2f}" if r["solve_seconds"] is not None else "-"
-        status = "converged" if r["status"] == 0 else r["message"]
+        status = "converged" if r["status"] == 0 else ("stagnated" if "stagnated" in r["message"] else
+                                                       r["message"].split("did not converge: ")[-1])
         lines.append(f"| {r['name']} | {r['ranks']} | {r['solver']} | {r['iterations']} | {work} | {seconds} | "
                      f"{residual} | {status} |")
     return "\n".join(lines)
@@ -79,6 +90,10 @@ def main():
         sets = [f"mesh.vertices={vertices}"]
         rows.append(run(f"mesh {mesh}, default, FB 1e-2", args.out, sets, ["-petgran_tol", "1e-2"]))
         rows.append(run(f"mesh {mesh}, primal-dual, FB 1e-6", args.out, sets, pd + ["-petgran_tol", "1e-6"]))
+    if not args.quick:
+        for mu in (0.1, 0.25):
+            rows.append(run(f"mesh 3, mu {mu}, primal-dual, FB 1e-6", args.out,
+                            [f"mesh.vertices={MESHES[3]}", f"rheology.mu={mu}"], pd + ["-petgran_tol", "1e-6"]))
     mesh1 = [f"mesh.vertices={MESHES[1]}"]
     rows.append(run("mesh 1, primal-dual, FB 1e-4", args.out, mesh1, pd + ["-petgran_tol", "1e-4"]))
     rows.append(run("mesh 1, Clarabel (Alg. 3), FB 1e-4", args.out, mesh1,

@@ -41,7 +41,9 @@ PREFIX = "petgran_pd_"
 REFINEMENT = options.declare(PREFIX, "refinement", int, 2, "iterative refinement steps on (35a) per linear solve")
 BOUNDARY_FRACTION = options.declare(PREFIX, "boundary_fraction", float, 0.99, "fraction of the step to the "
                                     "cone boundary taken, in (0, 1)")
-SMALLEST_STEP = 1e-10        # a step this short means the iteration cannot go on (rounding)
+SMALLEST_STEP = 1e-10        # a step this short means the iteration cannot go on
+ADVICE = ("loosen -petgran_tol; on fine meshes and at large mu this method stalls (bench/primal_dual/notes.md): "
+          "the default solver, or -petgran_solver interior_point for nearly rigid flows")
 
 
 def _mv(M, x):
@@ -105,6 +107,23 @@ def step_to_boundary(x, d):
             hit = (disc >= 0) & (r > 0) & np.isfinite(r)
             alpha = np.where(hit, np.minimum(alpha, r), alpha)
     return alpha
+
+
+def _nonnegative_step(x, d):
+    """Largest α with x + αd ≥ 0 per entry (x > 0)."""
+    with np.errstate(divide="ignore"):
+        return np.where(d < 0, -x / np.where(d < 0, d, -1.0), np.inf)
+
+
+def _pointwise_step(theta, xi, mu, Q, P_a, P_y, dg):
+    """δλ, δt of every point from its linearised equations, given δγ:
+    δλ_N + θ ξδγ_N = P_a (θ = a/b) and Gδλ + Q (δt, ξδγ_T) = P_y (Q = W²)."""
+    dlam = np.empty_like(dg)
+    dlam[:, 0] = P_a - theta * xi * dg[:, 0]
+    xi_gt = xi[:, None] * dg[:, 1:]
+    dt = (P_y[:, 0] - mu * dlam[:, 0] - np.sum(Q[:, 0, 1:] * xi_gt, axis=1)) / Q[:, 0, 0]
+    dlam[:, 1:] = P_y[:, 1:] - Q[:, 1:, 0] * dt[:, None] - _mv(Q[:, 1:, 1:], xi_gt)
+    return dlam, dt
 
 
 class PrimalDualSolver:
@@ -177,6 +196,7 @@ class PrimalDualSolver:
         e[0] = 1.0
         progress = Progress("primal-dual interior point", self.test)
         stats = progress.stats
+        factorisations = self.factorisations
         u, r1 = A.createVecs()
         lam, gamma = H.createVecs()[1], H.createVecs()[1]
         work_u, work_q = u.duplicate(), lam.duplicate()
@@ -203,7 +223,7 @@ class PrimalDualSolver:
                 g = gamma.array.reshape(n, s)
                 residual = law.residual(self.test.kind, lam, gamma)
                 if not np.isfinite(residual):
-                    raise progress.fail(f" (a non-finite iterate at iteration {it})", "loosen -petgran_tol")
+                    raise progress.fail(f" (a non-finite iterate at iteration {it})", ADVICE)
                 if progress.done(it, residual):
                     break
                 lam_b = lam.array.reshape(n, s)
@@ -226,13 +246,7 @@ class PrimalDualSolver:
                 theta = a / b
 
                 def pointwise(P_a, P_y, dg):
-                    """δλ, δt from a point's linearised equations, given δγ:
-                    δλ_N + θ ξδγ_N = P_a,  Gδλ + Q (δt, ξδγ_T) = P_y."""
-                    dlam = np.empty((n, s))
-                    dlam[:, 0] = P_a - theta * xi * dg[:, 0]
-                    dt = (P_y[:, 0] - mu * dlam[:, 0] - np.sum(Q[:, 0, 1:] * (xi[:, None] * dg[:, 1:]), axis=1)) / Q[:, 0, 0]
-                    dlam[:, 1:] = P_y[:, 1:] - Q[:, 1:, 0] * dt[:, None] - _mv(Q[:, 1:, 1:], xi[:, None] * dg[:, 1:])
-                    return dlam, dt
+                    return _pointwise_step(theta, xi, mu, Q, P_a, P_y, dg)
 
                 # δλ = c − D δγ is affine in δγ: D column by column
                 zero = np.zeros((n, s))
@@ -278,14 +292,9 @@ class PrimalDualSolver:
                     dz = np.column_stack([dt, xi[:, None] * dg[:, 1:]]) - r_z
                     return du, dlam, dt, da, db, dy, dz
 
-                def positive_step(x, d):
-                    """Largest α with x + αd ≥ 0 per entry."""
-                    with np.errstate(divide="ignore"):
-                        return np.where(d < 0, -x / np.where(d < 0, d, -1.0), np.inf)
-
                 def longest(d):
                     _, _, _, da, db, dy, dz = d
-                    return self._allmin(np.concatenate([positive_step(a, da), positive_step(b, db),
+                    return self._allmin(np.concatenate([_nonnegative_step(a, da), _nonnegative_step(b, db),
                                                         step_to_boundary(y, dy), step_to_boundary(z, dz)]))
 
                 # predictor (affine scaling), then Mehrotra's corrector
@@ -302,8 +311,8 @@ class PrimalDualSolver:
                 du, dlam, dt, da, db, dy, dz = d
                 if not alpha > SMALLEST_STEP:
                     du.destroy()
-                    raise progress.fail(f" (step {alpha:.1e} at complementarity {tau:.1e}: rounding limits the "
-                                        "interior point here)", "loosen -petgran_tol")
+                    raise progress.fail(f" (step {alpha:.1e} at complementarity {tau:.1e}: the Newton direction "
+                                        "cannot move)", ADVICE)
                 u.axpy(alpha, du)
                 lam.array[:] += alpha * dlam.ravel()
                 t += alpha * dt
@@ -312,12 +321,12 @@ class PrimalDualSolver:
                 y += alpha * dy
                 z += alpha * dz
                 du.destroy()
-                stats.inner_iterations = self.factorisations
         finally:
             for vec in (r1, work_u, work_q):
                 vec.destroy()
+        stats.inner_iterations = self.factorisations - factorisations      # this solve's
         if not stats.converged:
-            raise progress.fail("", "raise -petgran_max_it or loosen -petgran_tol")
+            raise progress.fail("", ADVICE)
         return stats, u, lam, gamma
 
     def _check_solve(self):
