@@ -97,7 +97,8 @@ def main(argv=None):
         from . import options
         signal.signal(signal.SIGPIPE, signal.SIG_IGN)    # Python's disposition, which PETSc's took: EPIPE
         _print("\n".join(options.listing()) + "\nthe velocity solve takes any KSP/PC option under -petgran_A_, "
-               "the inner solver any TAO option under -petgran_inner_tao_")
+               "the inner solver any TAO option under -petgran_inner_tao_, "
+               "the primal-dual interior point's LU any KSP/PC option under -petgran_pd_")
         return 0
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, _interrupted)

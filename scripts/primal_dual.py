@@ -69,8 +69,9 @@ def table(rows):
             r["interior_point_iterations"] if r["solver"] == "interior_point" else r["delassus_products"])
         residual = f"{r['residual']:.2e}" if r["residual"] is not None else "-"
         seconds = f"{r['solve_seconds']:.2f}" if r["solve_seconds"] is not None else "-"
-        status = "converged" if r["status"] == 0 else ("stagnated" if "stagnated" in r["message"] else
-                                                       r["message"].split("did not converge: ")[-1])
+        status = ("converged" if r["status"] == 0 else "stagnated" if "stagnated" in r["message"] else
+                  "steps collapsed" if "(step " in r["message"] else r["message"].split("did not converge: ")[-1])
+        work = "-" if work is None else work
         lines.append(f"| {r['name']} | {r['ranks']} | {r['solver']} | {r['iterations']} | {work} | {seconds} | "
                      f"{residual} | {status} |")
     return "\n".join(lines)
@@ -107,12 +108,16 @@ def main():
     rows.append(run("mesh 1, primal-dual, FB 1e-6, 2 ranks", args.out, mesh1, pd + ["-petgran_tol", "1e-6"], ranks=2))
     with open(os.path.join(args.out, "primal_dual.json"), "w") as f:
         json.dump({"machine": machine(), "rows": rows}, f, indent=1)
-    m = machine()
-    with open(os.path.join(args.out, "primal_dual.md"), "w") as f:
-        f.write(f"# Primal-dual interior point (`python scripts/primal_dual.py --out {args.out}`)\n\n"
-                f"Machine: {m['cpu']}, {m['cores']} cores.  Silo of Table 2 (μ = 0.5, Re = 1, P2-P1d) unless "
-                "named; residual = FB (max over points).\n\n" + table(rows) + "\n")
+    write_markdown(args.out, rows, machine())
     print(table(rows))
+
+
+def write_markdown(out, rows, machine_info):
+    with open(os.path.join(out, "primal_dual.md"), "w") as f:
+        f.write(f"# Primal-dual interior point (`python scripts/primal_dual.py --out {out}`)\n\n"
+                f"Machine: {machine_info['cpu']}, {machine_info['cores']} cores.  Silo of Table 2 (μ = 0.5, Re = 1, "
+                "P2-P1d) unless named; residual = FB (max over points).  Iterations: interior-point iterations "
+                "(primal_dual), fixed-point iterations (the others).\n\n" + table(rows) + "\n")
 
 
 if __name__ == "__main__":
