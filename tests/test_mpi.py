@@ -126,3 +126,18 @@ def test_parallel_primal_dual_interior_point_is_the_serial_one(petsc_options):
     assert parallel.statistics["fischer_burmeister_residual"] < 1e-4
     assert abs(parallel.statistics["primal_dual_iterations"] - serial.statistics["primal_dual_iterations"]) <= 3
     assert all_ranks_agree(relative_difference(parallel.velocity, serial.velocity) < 1e-4)
+
+
+def test_parallel_slab_poiseuille_in_3d_is_the_serial_one():
+    """Tetrahedra under MPI: the 3D slab (P2-P1d) on two ranks gives the serial
+    velocity to the solver tolerance and the same error against the closed form."""
+    from conftest import CASES
+    from petgran.fem import reference
+    from petgran.io import case as cases
+    case = cases.load(CASES / "poiseuille_3d.toml", [])
+    parallel = solve_creeping(case, comm=WORLD)
+    serial = solve_creeping(case, comm=PETSc.COMM_SELF)
+    assert parallel.statistics["ranks"] == WORLD.getSize()
+    assert all_ranks_agree(relative_difference(parallel.velocity, serial.velocity) < 1e-4)
+    error = reference.errors("poiseuille", parallel.disc.basis, parallel.velocity, case)["linf"]
+    assert all_ranks_agree(error < 1e-2)

@@ -1,21 +1,22 @@
 """The velocity/stress element pairs of §6.1.2 and what depends on the dimension.
 
-Every 2D assumption of the discretisation lives here, looked up by the mesh
-dimension d: the reference cell, the scalar Lagrange elements, the names of
-the velocity components in a case file and the cell type of the output.
-Only triangles (d = 2) have elements today; a tetrahedral entry is the room
-for 3D.
+Every assumption of the discretisation on the dimension lives here, looked
+up by the mesh dimension d: the reference cell, the scalar Lagrange
+elements, the names of the velocity components in a case file and the cell
+type of the output.  Triangles (d = 2) have P1-P4; tetrahedra (d = 3) have
+scikit-fem's P1 and P2, so the pairs P1-P1, P2-P1 and P2-P1d.
 """
 from dataclasses import dataclass
 
-from skfem import ElementTriP1, ElementTriP2, ElementTriP3, ElementTriP4
-from skfem.refdom import RefTri
+from skfem import ElementTetP1, ElementTetP2, ElementTriP1, ElementTriP2, ElementTriP3, ElementTriP4
+from skfem.refdom import RefTet, RefTri
 
 from ..errors import InputError
 
-LAGRANGE = {2: {1: ElementTriP1, 2: ElementTriP2, 3: ElementTriP3, 4: ElementTriP4}}
-REFERENCE_CELL = {2: RefTri}
-CELL_TYPE = {2: "triangle"}               # meshio's name of the cell
+LAGRANGE = {2: {1: ElementTriP1, 2: ElementTriP2, 3: ElementTriP3, 4: ElementTriP4},
+            3: {1: ElementTetP1, 2: ElementTetP2}}
+REFERENCE_CELL = {2: RefTri, 3: RefTet}
+CELL_TYPE = {2: "triangle", 3: "tetra"}               # meshio's name of the cell
 VELOCITY_COMPONENTS = ("ux", "uy", "uz")  # Dirichlet keys of a [boundary.NAME] table
 
 
@@ -61,6 +62,10 @@ def _supported(d):
 def lagrange(d, order):
     """The scalar Lagrange element of degree ``order`` on the simplex of dimension d."""
     _supported(d)
+    if order not in LAGRANGE[d]:
+        pairs = [name for name, pair in ELEMENT_PAIRS.items() if pair.velocity_order in LAGRANGE[d]
+                 and pair.stress_order in LAGRANGE[d]]
+        raise InputError(f"no P{order} elements in {d}D (pairs available in {d}D: {', '.join(pairs)})")
     return LAGRANGE[d][order]()
 
 

@@ -43,24 +43,29 @@ def poiseuille_flux(re, bi):
 
 def shear_flow_errors(basis, u, velocity, shear, top_speed):
     """Relative L∞ and H¹ errors of the dof vector u against the shear flow
-    u = (velocity(y), 0) with du_x/dy = shear(y) (2D) and max |u| = top_speed.
+    u = (velocity(y), 0[, 0]) with du_x/dy = shear(y) (2D, or a 3D slab) and
+    max |u| = top_speed.
 
     L∞ over the Lagrange nodes and the quadrature points of ``basis``; H¹
     (full norm) by quadrature; both divided by the same norm of the exact
     solution (absolute errors, ``linf_abs`` and ``h1_abs``, where it is zero).
     """
-    exact_nodes = velocity(basis.doflocs[1, ::2])
-    linf = np.abs(np.concatenate([u[0::2] - exact_nodes, u[1::2]])).max()
+    d = basis.mesh.dim()
+    exact_nodes = velocity(basis.doflocs[1, ::d])
+    linf = np.abs(np.concatenate([u[0::d] - exact_nodes] + [u[i::d] for i in range(1, d)])).max()
     uh = basis.interpolate(u)
     y_q = np.asarray(basis.global_coordinates())[1]
-    linf = max(linf, np.abs(np.asarray(uh)[0] - velocity(y_q)).max(), np.abs(np.asarray(uh)[1]).max())
+    values = np.asarray(uh)
+    linf = max(linf, np.abs(values[0] - velocity(y_q)).max(), *(np.abs(values[i]).max() for i in range(1, d)))
 
     @Functional
     def h1_error(w):
         y = w.x[1]
         g = grad(w["uh"])
-        return ((w["uh"][0] - velocity(y)) ** 2 + w["uh"][1] ** 2
-                + g[0, 0] ** 2 + (g[0, 1] - shear(y)) ** 2 + g[1, 0] ** 2 + g[1, 1] ** 2)
+        total = (w["uh"][0] - velocity(y)) ** 2 - g[0, 1] ** 2 + (g[0, 1] - shear(y)) ** 2
+        for i in range(d):
+            total = total + (w["uh"][i] ** 2 if i else 0.0) + sum(g[i, j] ** 2 for j in range(d))
+        return total
 
     @Functional
     def h1_exact(w):

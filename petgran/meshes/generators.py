@@ -5,7 +5,7 @@ parameter is annotated with its type: the case file is checked against it
 (:mod:`petgran.meshes`).
 """
 import numpy as np
-from skfem import MeshTri
+from skfem import MeshTet, MeshTri
 
 from ..errors import InputError
 
@@ -108,3 +108,18 @@ def silo(width: float = 8.0, height: float = 8.0, outlet: float = 2.0, extension
         "top": lambda p: np.abs(p[1] - height) < tol,
         "outlet": lambda p: (np.abs(p[1] + extension) < tol) | ((np.abs(p[0] - half) < tol) & (p[1] < 0)),
     })
+
+
+def box(x: tuple = (-1.0, 0.0), y: tuple = (-1.0, 1.0), z: tuple = (0.0, 0.5), h: float = 0.25):
+    """Tetrahedra of [x0, x1] x [y0, y1] x [z0, z1] with boundaries ``left``,
+    ``right`` (x), ``bottom``, ``top`` (y), ``back``, ``front`` (z)."""
+    (x0, x1), (y0, y1), (z0, z1) = x, y, z
+    if not (x1 > x0 and y1 > y0 and z1 > z0):
+        raise InputError(f"box needs x0 < x1, y0 < y1 and z0 < z1, got x = {list(x)}, y = {list(y)}, z = {list(z)}")
+    if h <= 0:
+        raise InputError(f"mesh size h must be positive, got {h}")
+    grids = [np.linspace(a, b, _divisions(b - a, h) + 1) for a, b in (x, y, z)]
+    mesh = MeshTet.init_tensor(*grids)
+    tol = 1e-9 * max(x1 - x0, y1 - y0, z1 - z0)
+    faces = {"left": (0, x0), "right": (0, x1), "bottom": (1, y0), "top": (1, y1), "back": (2, z0), "front": (2, z1)}
+    return mesh.with_boundaries({name: (lambda p, a=a, v=v: np.abs(p[a] - v) < tol) for name, (a, v) in faces.items()})

@@ -20,6 +20,7 @@ import numpy as np
 
 from .. import meshes, options
 from ..fem import assembly, dirichlet, postprocess
+from ..errors import InputError
 from ..fem.characteristics import Characteristics
 from ..rheology.mu_of_i import MuOfI
 from .creeping import CreepingProblem, boundary_data
@@ -57,6 +58,9 @@ class InertialProblem:
                                         re=rheology["re"], bulk=rheology["bulk"],
                                         gravity=case["forcing"]["gravity"], boundaries=boundary_data(case),
                                         inverse_dt=1.0 / self.dt)
+        if self.disc.dim != 2:
+            raise InputError(f"inertial runs ([time]) are 2D: the characteristics project feet on boundary segments "
+                             f"(fem/characteristics.py), this mesh is {self.disc.dim}D")
         system = dirichlet.eliminate_dirichlet(self.disc)
         self.characteristics = Characteristics(self.disc.basis)
         boundaries = self.disc.mesh.boundaries or {}
