@@ -62,9 +62,10 @@ def shear_flow_errors(basis, u, velocity, shear, top_speed):
     def h1_error(w):
         y = w.x[1]
         g = grad(w["uh"])
-        total = (w["uh"][0] - velocity(y)) ** 2 - g[0, 1] ** 2 + (g[0, 1] - shear(y)) ** 2
+        total = (w["uh"][0] - velocity(y)) ** 2 + sum(w["uh"][i] ** 2 for i in range(1, d))
         for i in range(d):
-            total = total + (w["uh"][i] ** 2 if i else 0.0) + sum(g[i, j] ** 2 for j in range(d))
+            for j in range(d):
+                total = total + (g[i, j] - (shear(y) if (i, j) == (0, 1) else 0.0)) ** 2
         return total
 
     @Functional
