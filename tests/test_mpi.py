@@ -11,7 +11,8 @@ import pytest
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from conftest import OptionsGuard, poiseuille
+from conftest import CASES, OptionsGuard, poiseuille
+from petgran.io import case as cases
 from petgran.problems.creeping import solve_creeping
 
 WORLD = PETSc.COMM_WORLD
@@ -26,6 +27,12 @@ def all_ranks_agree(flag):
 
 def relative_difference(u, v):
     return np.abs(u - v).max() / np.abs(v).max()
+
+
+def parallel_and_serial(case_file):
+    """The shipped case ``case_file`` solved on every rank together, then on this rank alone."""
+    case = cases.load(CASES / case_file, [])
+    return case, solve_creeping(case, comm=WORLD), solve_creeping(case, comm=PETSc.COMM_SELF)
 
 
 @pytest.mark.parametrize("element, overrides, h", [
@@ -83,13 +90,9 @@ def test_parallel_silo_matches_serial(petsc_options):
     """The creeping silo (Mesh 1, μ = 0.5) under MPI: both runs reach the
     Fischer–Burmeister tolerance; their velocities differ by what that
     tolerance allows (the iterates differ with the point ordering)."""
-    from conftest import CASES
-    from petgran.io import case as cases
     petsc_options.set("petgran_residual", "fischer_burmeister")
     petsc_options.set("petgran_tol", 1e-3)
-    case = cases.load(CASES / "silo_creeping.toml", [])
-    parallel = solve_creeping(case, comm=WORLD)
-    serial = solve_creeping(case, comm=PETSc.COMM_SELF)
+    _, parallel, serial = parallel_and_serial("silo_creeping.toml")
     assert parallel.statistics["ranks"] == WORLD.getSize()
     assert parallel.statistics["fischer_burmeister_residual"] < 1e-3
     assert serial.statistics["fischer_burmeister_residual"] < 1e-3
@@ -115,13 +118,9 @@ def test_two_rank_velocity_solvers_from_the_command_line(choice):
 def test_parallel_primal_dual_interior_point_is_the_serial_one(petsc_options):
     """The primal-dual interior point on two ranks (MUMPS LU): the same
     iterates as on one (UMFPACK) up to rounding, so the same velocity."""
-    from conftest import CASES
-    from petgran.io import case as cases
     petsc_options.set("petgran_solver", "primal_dual")
     petsc_options.set("petgran_tol", 1e-4)
-    case = cases.load(CASES / "silo_creeping.toml", [])
-    parallel = solve_creeping(case, comm=WORLD)
-    serial = solve_creeping(case, comm=PETSc.COMM_SELF)
+    _, parallel, serial = parallel_and_serial("silo_creeping.toml")
     assert parallel.statistics["ranks"] == WORLD.getSize()
     assert parallel.statistics["fischer_burmeister_residual"] < 1e-4
     assert abs(parallel.statistics["primal_dual_iterations"] - serial.statistics["primal_dual_iterations"]) <= 3
@@ -131,12 +130,8 @@ def test_parallel_primal_dual_interior_point_is_the_serial_one(petsc_options):
 def test_parallel_slab_poiseuille_in_3d_is_the_serial_one():
     """Tetrahedra under MPI: the 3D slab (P2-P1d) on two ranks gives the serial
     velocity to the solver tolerance and the same error against the closed form."""
-    from conftest import CASES
     from petgran.fem import reference
-    from petgran.io import case as cases
-    case = cases.load(CASES / "poiseuille_3d.toml", [])
-    parallel = solve_creeping(case, comm=WORLD)
-    serial = solve_creeping(case, comm=PETSc.COMM_SELF)
+    case, parallel, serial = parallel_and_serial("poiseuille_3d.toml")
     assert parallel.statistics["ranks"] == WORLD.getSize()
     assert all_ranks_agree(relative_difference(parallel.velocity, serial.velocity) < 1e-4)
     error = reference.errors("poiseuille", parallel.disc.basis, parallel.velocity, case)["linf"]

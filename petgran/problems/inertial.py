@@ -54,13 +54,14 @@ class InertialProblem:
         if self.mu_i:
             rheology["mu"] = self.mu_i.mu_s     # the law's kind at set-up; μ(I) from the first step
         start = time.perf_counter()
-        self.disc = assembly.discretise(meshes.build(case["mesh"]), case["discretisation"]["element"],
+        mesh = meshes.build(case["mesh"])
+        if mesh.dim() != 2:
+            raise InputError(f"inertial runs ([time]) are 2D: the characteristics project feet on boundary segments "
+                             f"(fem/characteristics.py), this mesh is {mesh.dim()}D")
+        self.disc = assembly.discretise(mesh, case["discretisation"]["element"],
                                         re=rheology["re"], bulk=rheology["bulk"],
                                         gravity=case["forcing"]["gravity"], boundaries=boundary_data(case),
                                         inverse_dt=1.0 / self.dt)
-        if self.disc.dim != 2:
-            raise InputError(f"inertial runs ([time]) are 2D: the characteristics project feet on boundary segments "
-                             f"(fem/characteristics.py), this mesh is {self.disc.dim}D")
         system = dirichlet.eliminate_dirichlet(self.disc)
         self.characteristics = Characteristics(self.disc.basis)
         boundaries = self.disc.mesh.boundaries or {}

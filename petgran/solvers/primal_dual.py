@@ -198,7 +198,8 @@ class PrimalDualSolver:
         stats = progress.stats
         factorisations = self.factorisations
         u, r1 = A.createVecs()
-        lam, gamma = H.createVecs()[1], H.createVecs()[1]
+        lam = H.createVecs()[1]
+        gamma = lam.duplicate()
         work_u, work_q = u.duplicate(), lam.duplicate()
         # start: u = A⁻¹l through K = A (D = 0), λ = 0, unit cone points, t above ‖ξγ_T‖
         self._factor(np.zeros((n, s, s)))
@@ -270,20 +271,19 @@ class PrimalDualSolver:
                     work_u.axpy(1.0, rhs)
                     self.ksp.solve(work_u, du)
                     self._check_solve()
-                    correction = du.duplicate()
+                    correction, defect = du.duplicate(), du.duplicate()
                     for _ in range(self.refinement):      # on (35a): the pointwise equations are exact
                         dg = mult_H(du)
                         dlam, _ = pointwise(P_a, P_y, dg)
                         A.mult(du, work_u)
                         work_q.array[:] = dlam.ravel()
-                        defect = rhs.duplicate()
                         self.Ht.mult(work_q, defect)
                         defect.aypx(-1.0, work_u)          # Aδu − Hᵀδλ
                         defect.aypx(-1.0, rhs)             # rhs − (Aδu − Hᵀδλ)
                         self.ksp.solve(defect, correction)
                         du.axpy(1.0, correction)
-                        defect.destroy()
-                    correction.destroy(), rhs.destroy()
+                    for vec in (correction, defect, rhs):
+                        vec.destroy()
                     dg = mult_H(du)
                     dlam, dt = pointwise(P_a, P_y, dg)
                     da = dlam[:, 0] - r_a
