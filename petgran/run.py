@@ -1,5 +1,6 @@
 """Run a case: solve (creeping) or time-step it (inertial), measure, write the output contract."""
 import math
+import resource
 import sys
 import time
 
@@ -30,31 +31,61 @@ def run_case(case, out):
         if rank == 0:
             output.write_failure(out, _summary(case, solver={"converged": False, "error": str(err)}))
         raise
-    disc = solution.disc
-    summary = _summary(case, mesh={"vertices": disc.mesh.p.shape[1], "cells": disc.mesh.t.shape[1],
-                                   "velocity_dofs": disc.basis.N, "constraint_points": disc.n_points},
-                       solver=solution.statistics, timings=solution.timings)
+    disc, numbering = solution.disc, solution.numbering
+    reduce = _whole if numbering is None else numbering.reduce
+    mesh_sizes = ({"vertices": disc.mesh.p.shape[1], "cells": disc.mesh.t.shape[1], "velocity_dofs": disc.basis.N,
+                   "constraint_points": disc.n_points} if numbering is None else
+                  {"vertices": numbering.global_vertices, "cells": numbering.global_cells,
+                   "velocity_dofs": numbering.sizes("velocity")[1], "constraint_points": numbering.sizes("points")[1]})
+    summary = _summary(case, mesh=mesh_sizes, solver=solution.statistics, timings=solution.timings)
     if "reference" in case:
-        summary["errors"] = reference.errors(case["reference"]["kind"], disc.basis, solution.velocity, case)
+        summary["errors"] = reference.errors(case["reference"]["kind"], disc.basis, solution.velocity, case, reduce)
     if "report" in case:
-        summary.update(_report(case, solution))
+        summary.update(_report(case, solution, reduce))
+    point_data, cell_data = _fields(disc, solution.velocity, solution.stress)
+    cell_data.update(solution.cell_fields)
+    if numbering is not None:             # onto rank 0, in the whole mesh's order
+        point_data = {name: numbering.in_global_order(v, "vertices") for name, v in point_data.items()}
+        cell_data = {name: numbering.in_global_order(v, "cells") for name, v in cell_data.items()}
+    summary["memory"] = {"peak_mb_per_rank": PETSc.COMM_WORLD.tompi4py().allgather(
+        resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)}   # (Linux: kB)
     if rank == 0:
-        point_data, cell_data = _fields(disc, solution.velocity, solution.stress)
-        output.write(out, disc.mesh, point_data, {**cell_data, **solution.cell_fields}, summary)
+        output.write(out, solution.whole_mesh, point_data, cell_data, summary)
     return summary
 
 
-def _report(case, solution):
+def _whole(value, op):
+    return value
+
+
+def _boundary_reaction(solution, name, reduce):
+    """postprocess.boundary_reaction over the ranks: the residual summed over
+    the ranks' cells, each dof counted by its owner, the boundary's dofs
+    marked by any rank holding one of its facets."""
+    disc, numbering = solution.disc, solution.numbering
+    residual = postprocess.momentum_residual(disc, solution.velocity, solution.stress)
+    marks = postprocess.boundary_components(disc, name)
+    if numbering is None:
+        return -marks @ residual
+    whole = lambda values: numbering.local_values(numbering.assemble_vector("velocity", values), "velocity")  # noqa: E731
+    owned = numbering.owned("velocity")
+    residual = whole(residual) * owned
+    return np.array([-reduce(float((whole(m) > 0) @ residual), "sum") for m in marks])
+
+
+def _report(case, solution, reduce):
     """[report]: per boundary the force of the grains on it, from the
     stresses and from the momentum balance, and the flux ∫ u·n out of it."""
-    disc, u, lam = solution.disc, solution.velocity, solution.stress
+    disc, u, lam, numbering = solution.disc, solution.velocity, solution.stress, solution.numbering
     report = case["report"]
     rheo = case["rheology"]
-    forces = {name: {"from_stress": postprocess.boundary_force(disc, u, lam, name, 1.0 / rheo["re"],
-                                                               rheo["bulk"]).tolist(),
-                     "from_balance": postprocess.boundary_reaction(disc, u, lam, name).tolist()}
+    vertex_sum = numbering.vertex_sum if numbering is not None else None
+    forces = {name: {"from_stress": [reduce(float(f), "sum") for f in postprocess.boundary_force(
+                         disc, u, lam, name, 1.0 / rheo["re"], rheo["bulk"], vertex_sum)],
+                     "from_balance": _boundary_reaction(solution, name, reduce).tolist()}
               for name in report.get("forces", [])}
-    fluxes = {name: float(postprocess.flux_functional(disc, name) @ u) for name in report.get("fluxes", [])}
+    fluxes = {name: reduce(float(postprocess.flux_functional(disc, name) @ u), "sum")
+              for name in report.get("fluxes", [])}
     return {"forces": forces, "fluxes": fluxes}
 
 

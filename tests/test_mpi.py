@@ -12,6 +12,7 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from conftest import CASES, OptionsGuard, poiseuille
+from petgran.fem import postprocess
 from petgran.io import case as cases
 from petgran.problems.creeping import solve_creeping
 
@@ -25,7 +26,15 @@ def all_ranks_agree(flag):
     return WORLD.tompi4py().allreduce(bool(flag), op=MPI.LAND)
 
 
-def relative_difference(u, v):
+def vertex_velocity(solution):
+    """The velocity at every vertex of the whole mesh, in its order, on every rank."""
+    local = postprocess.vertex_velocity(solution.disc, solution.velocity)
+    return solution.numbering.in_global_order(local, "vertices", root=None)
+
+
+def relative_difference(parallel, serial):
+    """Of the vertex velocities of two solutions."""
+    u, v = vertex_velocity(parallel), vertex_velocity(serial)
     return np.abs(u - v).max() / np.abs(v).max()
 
 
@@ -50,19 +59,23 @@ def test_parallel_velocity_is_the_serial_one(element, overrides, h):
     assert serial.statistics["ranks"] == 1
     assert parallel.statistics["converged"] and serial.statistics["converged"]
     assert parallel.statistics["alart_curnier_residual"] < SOLVER_TOLERANCE
-    assert parallel.velocity.shape == serial.velocity.shape == (parallel.disc.basis.N,)
-    assert all_ranks_agree(relative_difference(parallel.velocity, serial.velocity) <= SOLVER_TOLERANCE)
-    assert parallel.stress.shape == serial.stress.shape
+    assert relative_difference(parallel, serial) <= SOLVER_TOLERANCE
 
 
-def test_gathered_velocity_is_the_same_on_every_rank():
-    solution = solve_creeping(poiseuille("rheology.bi=0.3", h=1 / 8), comm=WORLD)
-    mpi = WORLD.tompi4py()
-    everyone = mpi.allgather(solution.velocity)
-    for other in everyone:
-        np.testing.assert_array_equal(other, solution.velocity)
-    # and every rank did own a share of the work: the velocity is not zero anywhere it should flow
-    assert solution.velocity[0::2].max() > 0.1
+def test_each_rank_holds_its_part_of_the_mesh_and_of_the_system():
+    """Distributed data structures: a rank's cells, dofs and points are its
+    share of the whole, the shares add up, and only the interface is shared."""
+    solution = solve_creeping(poiseuille("rheology.bi=0.3", h=1 / 16), comm=WORLD)
+    numbering, disc, mpi = solution.numbering, solution.disc, WORLD.tompi4py()
+    cells, dofs, points = disc.mesh.t.shape[1], disc.basis.N, disc.n_points
+    assert mpi.allreduce(cells) == numbering.global_cells
+    assert all_ranks_agree(cells < 0.6 * numbering.global_cells)
+    assert all_ranks_agree(dofs < 0.6 * numbering.sizes("velocity")[1])
+    owned = numbering.sizes("velocity")[0]
+    assert mpi.allreduce(owned) == numbering.sizes("velocity")[1]
+    assert all_ranks_agree(owned <= dofs < 1.1 * owned)       # the ghosts: the interface only
+    assert mpi.allreduce(points) == numbering.sizes("points")[1]   # P1d points with their cells
+    assert solution.velocity.shape == (dofs,) and solution.stress.shape == (points, disc.stress_size)
 
 
 def test_run_case_writes_once_with_the_parallel_statistics(tmp_path):
@@ -83,7 +96,7 @@ def test_serial_then_parallel_solve_in_one_process():
     case = poiseuille("rheology.bi=0.3", h=1 / 8)
     serial = solve_creeping(case, comm=PETSc.COMM_SELF)
     parallel = solve_creeping(case, comm=WORLD)
-    assert relative_difference(parallel.velocity, serial.velocity) <= SOLVER_TOLERANCE
+    assert relative_difference(parallel, serial) <= SOLVER_TOLERANCE
 
 
 def test_parallel_silo_matches_serial(petsc_options):
@@ -96,7 +109,7 @@ def test_parallel_silo_matches_serial(petsc_options):
     assert parallel.statistics["ranks"] == WORLD.getSize()
     assert parallel.statistics["fischer_burmeister_residual"] < 1e-3
     assert serial.statistics["fischer_burmeister_residual"] < 1e-3
-    assert all_ranks_agree(relative_difference(parallel.velocity, serial.velocity) < 1e-2)
+    assert relative_difference(parallel, serial) < 1e-2
 
 
 @pytest.mark.parametrize("choice", [{}, {"petgran_A_pc_type": "cholesky"},
@@ -112,7 +125,7 @@ def test_two_rank_velocity_solvers_from_the_command_line(choice):
     parallel = solve_creeping(case, comm=WORLD)
     guard.restore()
     assert parallel.statistics["pc_type"] == ("cholesky" if choice.get("petgran_A_pc_type") else "redundant")
-    assert all_ranks_agree(relative_difference(parallel.velocity, serial.velocity) <= SOLVER_TOLERANCE)
+    assert relative_difference(parallel, serial) <= SOLVER_TOLERANCE
 
 
 def test_parallel_primal_dual_interior_point_is_the_serial_one(petsc_options):
@@ -124,7 +137,7 @@ def test_parallel_primal_dual_interior_point_is_the_serial_one(petsc_options):
     assert parallel.statistics["ranks"] == WORLD.getSize()
     assert parallel.statistics["fischer_burmeister_residual"] < 1e-4
     assert abs(parallel.statistics["primal_dual_iterations"] - serial.statistics["primal_dual_iterations"]) <= 3
-    assert all_ranks_agree(relative_difference(parallel.velocity, serial.velocity) < 1e-4)
+    assert relative_difference(parallel, serial) < 1e-4
 
 
 def test_parallel_slab_poiseuille_in_3d_is_the_serial_one():
@@ -133,6 +146,8 @@ def test_parallel_slab_poiseuille_in_3d_is_the_serial_one():
     from petgran.fem import reference
     case, parallel, serial = parallel_and_serial("poiseuille_3d.toml")
     assert parallel.statistics["ranks"] == WORLD.getSize()
-    assert all_ranks_agree(relative_difference(parallel.velocity, serial.velocity) < 1e-4)
-    error = reference.errors("poiseuille", parallel.disc.basis, parallel.velocity, case)["linf"]
-    assert all_ranks_agree(error < 1e-2)
+    assert relative_difference(parallel, serial) < 1e-4
+    errors = [reference.errors("poiseuille", s.disc.basis, s.velocity, case, s.numbering.reduce)["linf"]
+              for s in (parallel, serial)]
+    assert errors[0] < 1e-2
+    assert errors[0] == pytest.approx(errors[1], rel=1e-3)

@@ -30,6 +30,7 @@ class Discretisation:
     l: np.ndarray              # (n_u,)
     dirichlet_dofs: np.ndarray
     dirichlet_values: np.ndarray
+    dirichlet_boundary: np.ndarray   # which boundary (its place in the case) set each value
     point_coords: np.ndarray   # (n_Q, d) constraint points
     point_weights: np.ndarray  # (n_Q,) w_q: γ_q = 2 w_q χ⁻¹(D(u)(x_q))
     point_elements: np.ndarray | None  # (n_Q,) element of each point (discontinuous) or None
@@ -111,8 +112,8 @@ def discretise(mesh, element, re, bulk=1.0, gravity=(0.0, -1.0), boundaries=None
     A = viscous_form(basis, 1.0 / re, bulk, inverse_dt)
     l = body_force.assemble(basis)
 
-    dirichlet_dofs, dirichlet_values = [], []
-    for name, bc in (boundaries or {}).items():
+    dirichlet_dofs, dirichlet_values, dirichlet_boundary = [], [], []
+    for place, (name, bc) in enumerate((boundaries or {}).items()):
         if name not in (mesh.boundaries or {}):
             known = ", ".join(sorted(mesh.boundaries or {})) or "none"
             raise InputError(f"boundary {name!r} of the case is not on the mesh (mesh boundaries: {known})")
@@ -125,19 +126,18 @@ def discretise(mesh, element, re, bulk=1.0, gravity=(0.0, -1.0), boundaries=None
                 idx = dofs.all(f"u^{component + 1}")
                 dirichlet_dofs.append(idx)
                 dirichlet_values.append(np.full(len(idx), float(bc[key])))
+                dirichlet_boundary.append(np.full(len(idx), place))
         if "traction" in bc or "pressure" in bc:
             l = l + _boundary_force(mesh, basis, name, bc, 2 * pair.velocity_order)
-    if dirichlet_dofs:
-        dofs = np.concatenate(dirichlet_dofs)
-        values = np.concatenate(dirichlet_values)
-        dofs, first = np.unique(dofs, return_index=True)
-        values = values[first]
+    if dirichlet_dofs:             # where boundaries meet, the first in the case sets the value
+        dofs, first = np.unique(np.concatenate(dirichlet_dofs), return_index=True)
+        values, places = np.concatenate(dirichlet_values)[first], np.concatenate(dirichlet_boundary)[first]
     else:
-        dofs, values = np.zeros(0, dtype=np.int64), np.zeros(0)
+        dofs, values, places = np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0, dtype=np.int64)
 
     H, coords, weights, elements = constraint_operator(mesh, pair)
     return Discretisation(mesh=mesh, pair=pair, basis=basis, A=A, H=H, l=l,
-                          dirichlet_dofs=dofs, dirichlet_values=values,
+                          dirichlet_dofs=dofs, dirichlet_values=values, dirichlet_boundary=places,
                           point_coords=coords, point_weights=weights,
                           point_elements=elements)
 
@@ -157,6 +157,8 @@ def _boundary_force(mesh, basis, name, bc, intorder):
     """∫_{B_N} t·v with t = traction − p_ext n  (the −σ_ext n of eq. 21/23);
     a callable traction is σ_ext(x) of a closed form, giving t = σ_ext n."""
     d = mesh.dim()
+    if len(mesh.boundaries[name]) == 0:           # (a rank's cells away from that boundary)
+        return np.zeros(basis.N)
     fbasis = FacetBasis(mesh, basis.elem, facets=mesh.boundaries[name], intorder=intorder)
     traction = bc.get("traction", np.zeros(d))
     p = float(bc.get("pressure", 0.0))

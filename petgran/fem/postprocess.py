@@ -68,6 +68,8 @@ def flux_functional(disc, name):
     """The vector q with q·u = ∫_name u·n ds, the flux of u out through the
     boundary ``name`` (the outlet's discharge rate)."""
     mesh = disc.mesh
+    if len(mesh.boundaries[name]) == 0:           # (a rank's cells away from that boundary)
+        return np.zeros(disc.basis.N)
     fbasis = FacetBasis(mesh, disc.basis.elem, facets=mesh.boundaries[name], intorder=2 * disc.pair.velocity_order)
 
     @LinearForm
@@ -77,24 +79,28 @@ def flux_functional(disc, name):
     return normal_component.assemble(fbasis)
 
 
-def recovered_stress(disc, lam):
+def recovered_stress(disc, lam, vertex_sum=None):
     """Stress vectors at the vertices, (n_vertices, s): for discontinuous
     stresses the mean, over the cells around a vertex, of λ_h there (λ_h the
     P_k d interpolant of the point values).  λ is not unique (W = H A⁻¹ Hᵀ is
     rank-deficient): λ_h carries modes of ker Hᵀ that change from cell to
     cell, which the average filters out and a trace on a boundary picks up
-    (the Bagnold bed's force is 2 % off from λ_h, 0.1 % from this field)."""
+    (the Bagnold bed's force is 2 % off from λ_h, 0.1 % from this field).
+    ``vertex_sum`` adds the other ranks' cells when ``disc`` holds one rank's."""
     lam = lam.reshape(-1, disc.stress_size)
     if not disc.pair.discontinuous:
         return lam
     t = disc.mesh.t
     at_vertices = np.einsum("kq,eqc->ekc", point_to_vertex(disc.dim, disc.pair), lam.reshape(t.shape[1], -1, lam.shape[1]))
-    total = np.zeros((disc.mesh.p.shape[1], lam.shape[1]))
-    np.add.at(total, t.T.ravel(), at_vertices.reshape(-1, lam.shape[1]))
-    return total / np.bincount(t.ravel(), minlength=len(total))[:, None]
+    total = np.zeros((disc.mesh.p.shape[1], lam.shape[1] + 1))
+    np.add.at(total, t.T.ravel(), np.column_stack([at_vertices.reshape(-1, lam.shape[1]),
+                                                   np.ones(at_vertices.shape[0] * at_vertices.shape[1])]))
+    if vertex_sum is not None:
+        total = vertex_sum(total)
+    return total[:, :-1] / total[:, -1:]
 
 
-def boundary_force(disc, u, lam, name, viscosity, bulk=1.0):
+def boundary_force(disc, u, lam, name, viscosity, bulk=1.0, vertex_sum=None):
     """The force the grains exert on the boundary ``name`` from the stresses:
     ∫ (χ(λ*) − 2η D^b(u)) n ds with n the outward normal of the grains'
     domain, i.e. −∫ σ n (the drag F_D = ∫ λ n_O · e_x of §6.3.1, with its
@@ -102,10 +108,12 @@ def boundary_force(disc, u, lam, name, viscosity, bulk=1.0):
     ``viscosity`` (1/Re), D^b = D + (b − 1)/d tr(D) I.  The facets are the
     straight sides of the mesh, where the boundary is."""
     mesh, d = disc.mesh, disc.dim
+    if len(mesh.boundaries[name]) == 0:           # (a rank's cells away from that boundary)
+        return np.zeros(d)
     order = 2 * disc.pair.velocity_order
     ubasis = FacetBasis(mesh, disc.basis.elem, facets=mesh.boundaries[name], intorder=order)
     sbasis = FacetBasis(mesh, lagrange(d, 1), facets=mesh.boundaries[name], intorder=order)
-    vertex = recovered_stress(disc, lam)
+    vertex = recovered_stress(disc, lam, vertex_sum)
     stress = np.stack([np.asarray(sbasis.interpolate(vertex[:, c])) for c in range(vertex.shape[1])], axis=-1)
     sigma_lam = np.moveaxis(rheology.chi(stress), (-2, -1), (0, 1))
     strain = np.asarray(sym_grad(ubasis.interpolate(u)))
@@ -115,14 +123,26 @@ def boundary_force(disc, u, lam, name, viscosity, bulk=1.0):
     return np.einsum("ifq,fq->i", traction, ubasis.dx)
 
 
+def momentum_residual(disc, u, lam):
+    """A u − l − Hᵀλ, the residual of (35a) with A, l and H before the
+    Dirichlet elimination: minus the forces the walls exert on the grains
+    through the test functions of the Dirichlet dofs."""
+    return disc.A @ u - disc.l - disc.H.T @ np.ravel(lam)
+
+
 def boundary_reaction(disc, u, lam, name):
-    """The same force from the discrete momentum balance: minus the residual
-    of (35a), −(A u − l − Hᵀλ) with A, l and H before the Dirichlet
-    elimination, summed per component over the boundary's velocity dofs
-    (where u is given): the force the walls exert on the grains through the
-    test functions of those dofs, reversed.  Over all Dirichlet boundaries
-    these sum to gravity plus the surface forces: the whole domain's balance."""
-    residual = disc.A @ u - disc.l - disc.H.T @ np.ravel(lam)
-    d = disc.dim
+    """The force of the grains on the boundary ``name`` from the discrete
+    momentum balance: minus the residual of (35a) summed per component over
+    the boundary's velocity dofs (where u is given).  Over all Dirichlet
+    boundaries these sum to gravity plus the surface forces: the whole
+    domain's balance."""
+    return -boundary_components(disc, name) @ momentum_residual(disc, u, lam)
+
+
+def boundary_components(disc, name):
+    """(d, n_u): per velocity component, 1 at the boundary's dofs of that component."""
     dofs = disc.basis.get_dofs(name)
-    return np.array([-residual[dofs.all(f"u^{c + 1}")].sum() for c in range(d)])
+    marks = np.zeros((disc.dim, disc.basis.N))
+    for c in range(disc.dim):
+        marks[c, dofs.all(f"u^{c + 1}")] = 1.0
+    return marks

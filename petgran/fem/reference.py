@@ -41,7 +41,11 @@ def poiseuille_flux(re, bi):
     return re / 3.0 * max(1.0 - bi, 0.0) ** 2 * (2.0 + bi)
 
 
-def shear_flow_errors(basis, u, velocity, shear, top_speed):
+def _whole(value, op):
+    return value
+
+
+def shear_flow_errors(basis, u, velocity, shear, top_speed, reduce=_whole):
     """Relative L∞ and H¹ errors of the dof vector u against the shear flow
     u = (velocity(y), 0[, 0]) with du_x/dy = shear(y) (2D, or a 3D slab) and
     max |u| = top_speed.
@@ -49,6 +53,8 @@ def shear_flow_errors(basis, u, velocity, shear, top_speed):
     L∞ over the Lagrange nodes and the quadrature points of ``basis``; H¹
     (full norm) by quadrature; both divided by the same norm of the exact
     solution (absolute errors, ``linf_abs`` and ``h1_abs``, where it is zero).
+    ``reduce(value, "max" | "sum")`` combines the parts of the ranks when
+    ``basis`` holds one rank's cells.
     """
     d = basis.mesh.dim()
     exact_nodes = velocity(basis.doflocs[1, ::d])
@@ -72,16 +78,17 @@ def shear_flow_errors(basis, u, velocity, shear, top_speed):
     def h1_exact(w):
         return velocity(w.x[1]) ** 2 + shear(w.x[1]) ** 2
 
+    linf, h1 = reduce(float(linf), "max"), np.sqrt(reduce(float(h1_error.assemble(basis, uh=uh)), "sum"))
     if top_speed == 0.0:
-        return {"linf_abs": float(linf), "h1_abs": float(np.sqrt(h1_error.assemble(basis, uh=uh)))}
-    return {"linf": float(linf / top_speed),
-            "h1": float(np.sqrt(h1_error.assemble(basis, uh=uh)) / np.sqrt(h1_exact.assemble(basis)))}
+        return {"linf_abs": linf, "h1_abs": float(h1)}
+    return {"linf": linf / top_speed, "h1": float(h1 / np.sqrt(reduce(float(h1_exact.assemble(basis)), "sum")))}
 
 
-def poiseuille_errors(basis, u, case):
+def poiseuille_errors(basis, u, case, reduce=_whole):
     re, bi = case["rheology"]["re"], case["rheology"]["bi"]
     return shear_flow_errors(basis, u, lambda y: poiseuille_velocity(y, re, bi),
-                             lambda y: poiseuille_shear(y, re, bi), poiseuille_velocity(np.zeros(1), re, bi)[0])
+                             lambda y: poiseuille_shear(y, re, bi), poiseuille_velocity(np.zeros(1), re, bi)[0],
+                             reduce)
 
 
 def bagnold_driving(case):
@@ -117,22 +124,22 @@ def bagnold_stress(case):
     return sigma
 
 
-def bagnold_errors(basis, u, case):
+def bagnold_errors(basis, u, case, reduce=_whole):
     y = basis.doflocs[1]
-    if y.min() < -1e-12 or y.max() > 1.0 + 1e-12:
+    if reduce(float(y.min()), "min") < -1e-12 or reduce(float(y.max()), "max") > 1.0 + 1e-12:
         raise InputError(f"the bagnold reference is a layer 0 <= y <= 1, the mesh spans y in [{y.min()}, {y.max()}]")
     return shear_flow_errors(basis, u, lambda y: bagnold_profile(y, case)[0], lambda y: bagnold_profile(y, case)[1],
-                             float(bagnold_profile(1.0, case)[0]))
+                             float(bagnold_profile(1.0, case)[0]), reduce)
 
 
 REFERENCES = {"poiseuille": poiseuille_errors, "bagnold": bagnold_errors}
 STRESSES = {"bagnold": bagnold_stress}      # closed forms a boundary's traction = "reference" takes σ_ext from
 
 
-def errors(kind, basis, u, case):
+def errors(kind, basis, u, case, reduce=_whole):
     if kind not in REFERENCES:
         raise InputError(f"unknown reference kind {kind!r}; known: {', '.join(REFERENCES)}")
-    return REFERENCES[kind](basis, u, case)
+    return REFERENCES[kind](basis, u, case, reduce)
 
 
 def reference_stress(case):

@@ -22,6 +22,8 @@ from ..errors import InputError
 from ..fem import assembly, dirichlet, reference
 from ..linalg.delassus import delassus_operator, solve, stiffened_delassus, velocity_solver
 from ..linalg.layout import Layout, compile_kernels
+from ..linalg.numbering import Numbering
+from ..linalg.partition import distribute
 from ..rheology import kernels
 from ..rheology.law import Law
 from ..solvers.cadoux import CadouxSolver, FOLD_HISTORY_COLUMNS, HISTORY_COLUMNS, StoppingTest
@@ -38,12 +40,18 @@ SOLVER = options.declare("petgran_", "solver", str, SOLVERS[0], "creeping-flow s
 @dataclass
 class CreepingSolution:
     disc: assembly.Discretisation
-    velocity: np.ndarray      # dof vector, scikit-fem numbering (every rank)
-    stress: np.ndarray        # (n_Q, s) λ at the constraint points
+    velocity: np.ndarray      # dof vector of disc (scikit-fem numbering)
+    stress: np.ndarray        # (n_Q, s) λ at the constraint points of disc
     strain: np.ndarray        # (n_Q, s) γ (weighted strain rate)
     statistics: dict
     timings: dict
     cell_fields: dict = field(default_factory=dict)   # written beside stress and pressure
+    numbering: Numbering | None = None   # disc is this rank's part (None: disc is the whole)
+    whole_mesh: object = None            # the whole mesh, on rank 0 (what the output writes)
+
+    def __post_init__(self):
+        if self.numbering is None:
+            self.whole_mesh = self.disc.mesh
 
 
 def stress_scale(rheology):
@@ -58,20 +66,101 @@ def boundary_data(case):
             for name, bc in case["boundary"].items()}
 
 
-def discretise_case(case):
-    """The mesh and discretisation of ``case`` and its system (A, H, l, k)
-    with the Dirichlet values eliminated."""
-    rheo = case["rheology"]
+def build_mesh(case):
+    """The case's mesh, its report's boundaries checked."""
     mesh = meshes.build(case["mesh"])
     known = mesh.boundaries or {}
     for name in sum(case.get("report", {}).values(), []):
         if name not in known:
             raise InputError(f"report: boundary {name!r} is not on the mesh (mesh boundaries: "
                              f"{', '.join(sorted(known)) or 'none'})")
-    disc = assembly.discretise(mesh, case["discretisation"]["element"], re=rheo["re"],
-                               bulk=rheo["bulk"], gravity=case["forcing"]["gravity"],
-                               boundaries=boundary_data(case))
+    return mesh
+
+
+def _discretise(mesh, case):
+    rheo = case["rheology"]
+    return assembly.discretise(mesh, case["discretisation"]["element"], re=rheo["re"], bulk=rheo["bulk"],
+                               gravity=case["forcing"]["gravity"], boundaries=boundary_data(case))
+
+
+def discretise_case(case):
+    """The whole mesh and discretisation of ``case`` (on every rank) and its
+    system (A, H, l, k) with the Dirichlet values eliminated, as scipy arrays."""
+    disc = _discretise(build_mesh(case), case)
     return disc, dirichlet.eliminate_dirichlet(disc)
+
+
+@dataclass
+class DistributedSystem:
+    """The system (A, H, l, k) of (35) as PETSc objects, summed over the
+    ranks' discretisations, the Dirichlet values eliminated as
+    :func:`.dirichlet.eliminate_dirichlet` does; the weights of the owned points."""
+    A: PETSc.Mat
+    H: PETSc.Mat
+    l: PETSc.Vec
+    k: PETSc.Vec
+    weights: np.ndarray
+
+    def destroy(self):
+        for obj in (self.A, self.H, self.l, self.k):
+            obj.destroy()
+
+
+def _dirichlet(numbering, disc):
+    """The owned Dirichlet rows and the lift u_D (a Vec): where boundaries meet,
+    the first in the case sets the value, whichever ranks hold them."""
+    rows, place, values = numbering.to_owners("velocity", numbering.velocity[disc.dirichlet_dofs],
+                                              disc.dirichlet_boundary, disc.dirichlet_values)
+    order = np.lexsort((place, rows))
+    rows, values = rows[order], values[order]
+    first = np.ones(len(rows), dtype=bool)
+    first[1:] = rows[1:] != rows[:-1]
+    rows, values = rows[first], values[first]
+    u_d = numbering.assemble_vector("velocity")
+    u_d.setValues(rows.astype(PETSc.IntType), values)
+    u_d.assemble()
+    return rows.astype(PETSc.IntType), u_d
+
+
+def distribute_case(case, comm=None):
+    """This rank's discretisation of its cells (the mesh built on rank 0 and
+    distributed, :mod:`..linalg.partition`), its global numbering and the
+    distributed system with the Dirichlet values eliminated; and the whole
+    mesh on rank 0 (None elsewhere)."""
+    comm = comm or PETSc.COMM_WORLD
+    mpi = comm.tompi4py()
+    mesh, refused = None, None
+    if comm.getRank() == 0:
+        try:
+            mesh = build_mesh(case)
+        except InputError as err:
+            refused = str(err)
+    refused = mpi.bcast(refused)
+    if refused:
+        raise InputError(refused)
+    dmesh = distribute(mesh, comm)
+    try:
+        disc = _discretise(dmesh.mesh, case)
+        numbering = Numbering.build(dmesh, disc)
+    finally:
+        dmesh.destroy()
+    A = numbering.matrix(disc.A, "velocity", "velocity")
+    H = numbering.matrix(disc.H, "stress", "velocity")
+    l = numbering.assemble_vector("velocity", disc.l)
+    rows, u_d = _dirichlet(numbering, disc)
+    k = numbering.assemble_vector("stress")
+    H.mult(u_d, k)                                   # k = H u_D, the lift's strain rate (32b)
+    keep = numbering.assemble_vector("velocity")
+    keep.set(1.0)
+    keep.setValues(rows, np.zeros(len(rows)))
+    keep.assemble()
+    H.diagonalScale(R=keep)                          # H's Dirichlet columns zeroed: W stays symmetric
+    A.zeroRowsColumns(rows, 1.0, u_d, l)             # identity there, l − A u_D, and u_D at those rows
+    weights = numbering.assemble_vector("points", disc.point_weights)   # (a vertex's: over its ranks)
+    owned_weights = weights.array.copy()
+    for vec in (u_d, keep, weights):
+        vec.destroy()
+    return disc, numbering, DistributedSystem(A, H, l, k, owned_weights), mesh
 
 
 def _labelled(rows, columns):
@@ -82,50 +171,60 @@ def _labelled(rows, columns):
 class CreepingProblem:
     """The solver of ``-petgran_solver`` set up once on the system (A, H, l, k)
     of ``disc`` (Dirichlet values eliminated); :meth:`solve` many times.
+    The system is either the whole one as scipy arrays on every rank
+    (:func:`discretise_case`: the time stepper, the rate-dependent viscosity),
+    distributed here along the longest extent, or a :class:`DistributedSystem`
+    with the ``numbering`` of this rank's ``disc`` (:func:`distribute_case`).
     ``scale``: the stress of a unit strain rate per constraint point (η_r = 2/Re
     by default), the metric in which the law's residuals are measured.
     ``stiffened``: where WΞW ≠ W, ADMM's λ-step through a second
     factorisation, of A + Hᵀ(Ξ/σ)H (the inertial steps); else no ADMM there."""
 
-    def __init__(self, disc, system, rheology, comm=None, scale=None, stiffened=False):
+    def __init__(self, disc, system, rheology, comm=None, scale=None, stiffened=False, numbering=None):
         self.comm = comm or PETSc.COMM_WORLD
         self.disc, self.system = disc, system
         start = time.perf_counter()
         self.kind = options.read(SOLVER)
-        A, H, _, _ = system
         scale = stress_scale(rheology) if scale is None else np.asarray(scale, dtype=float)
         if self.kind == "interior_point":
             if self.comm.getSize() > 1:
                 raise InputError("the interior-point baseline (Clarabel) runs on one rank only")
+            if numbering is not None:
+                self.system = _replicated(system)
             self.law = Law(rheology["mu"], rheology["bi"], disc.point_weights, scale, PETSc.COMM_SELF)
             self.test = StoppingTest(self.law.fb_defined)
             self.rheology = rheology
             self.setup_products = self.setup_ksp_iterations = 0
         elif self.kind == "primal_dual":
-            self._distribute(disc, A, H, rheology, scale)
+            self._distribute(disc, system, rheology, scale, numbering)
             self.test = StoppingTest(self.law.fb_defined)
             self.primal_dual = PrimalDualSolver(self.A, self.H, self.law, self.test, disc.stress_size)
             self.setup_products = self.setup_ksp_iterations = 0
         else:
-            self._distribute(disc, A, H, rheology, scale)
+            self._distribute(disc, system, rheology, scale, numbering)
             self.ksp = velocity_solver(self.A)
             self.W, self.delassus = delassus_operator(self.H, self.ksp)
             self.tao, self.inner = inner_solver(self.W, self.law, self.comm, fold=False,
                                                 stiffened=partial(stiffened_delassus, self.A, self.H)
                                                 if stiffened else None)
             self.cadoux = CadouxSolver(self.W, self.law, self.tao, self.inner,
-                                       self.layout.vector(np.zeros(H.shape[0]), "stress"))
+                                       self.layout.vector(self._no_stress(), "stress"))
             self.test = self.cadoux.test
             self.setup_products, self.setup_ksp_iterations = self._counts()
         self.setup_seconds = time.perf_counter() - start
 
-    def _distribute(self, disc, A, H, rheology, scale):
-        """The layout, the PETSc copies of A and H and the law at the owned points."""
-        d = disc.dim
-        self.layout = Layout.build(disc.basis.doflocs[:, ::d].T, disc.point_coords, disc.stress_size, self.comm)
-        self.A = self.layout.matrix(A, "velocity", "velocity")
-        self.H = self.layout.matrix(H, "stress", "velocity")
-        self.law = Law(rheology["mu"], rheology["bi"], self.layout.local_points(disc.point_weights),
+    def _distribute(self, disc, system, rheology, scale, numbering):
+        """The layout, the PETSc A and H and the law at the owned points."""
+        if numbering is None:
+            A, H, _, _ = system
+            d = disc.dim
+            self.layout = Layout.build(disc.basis.doflocs[:, ::d].T, disc.point_coords, disc.stress_size, self.comm)
+            self.A = self.layout.matrix(A, "velocity", "velocity")
+            self.H = self.layout.matrix(H, "stress", "velocity")
+            weights = self.layout.local_points(disc.point_weights)
+        else:
+            self.layout, self.A, self.H, weights = numbering, system.A, system.H, system.weights
+        self.law = Law(rheology["mu"], rheology["bi"], weights,
                        self.layout.local_points(scale) if np.ndim(scale) else scale, self.comm)
 
     def _counts(self):
@@ -143,7 +242,7 @@ class CreepingProblem:
         numbering; the system's own by default) from λ0 ((n_Q, s) or flat;
         zero by default).  Returns (velocity, λ, γ, statistics); the
         statistics count this solve's Delassus products and velocity solves."""
-        _, _, l_sys, k_sys = self.system
+        _, _, l_sys, k_sys = _parts(self.system)
         l = l_sys if l is None else l
         k = k_sys if k is None else k
         if self.kind == "interior_point":
@@ -153,13 +252,13 @@ class CreepingProblem:
         layout = self.layout
         start = time.perf_counter()
         products, ksp_before = self._counts()
-        l_p, k_p = layout.vector(l, "velocity"), layout.vector(k, "stress")
+        l_p, k_p = self._vector(l, "velocity"), self._vector(k, "stress")
         u = self.A.createVecs()[0]
         ksp_its = solve(self.ksp, l_p, u)            # w = H A⁻¹ l + k  (36)
         w = k_p.duplicate()
         self.H.mult(u, w)
         w.axpy(1.0, k_p)
-        lam = layout.vector(np.zeros(len(k)) if lam0 is None else np.ravel(lam0), "stress")
+        lam = layout.vector(self._no_stress() if lam0 is None else np.ravel(lam0), "stress")
         try:
             stats, gamma = self.cadoux.solve(w, lam)
             rhs = l_p.duplicate()
@@ -185,6 +284,14 @@ class CreepingProblem:
                           seconds=time.perf_counter() - start)
         return velocity, stress, strain, statistics
 
+    def _no_stress(self):
+        """λ = 0 at the points of this rank's discretisation."""
+        return np.zeros(self.disc.n_points * self.disc.stress_size)
+
+    def _vector(self, values, kind):
+        """A new distributed Vec: a copy of the system's, or from an array."""
+        return values.copy() if isinstance(values, PETSc.Vec) else self.layout.vector(values, kind)
+
     def _interior_point(self, l, k):
         A, H, _, _ = self.system
         start = time.perf_counter()
@@ -197,7 +304,7 @@ class CreepingProblem:
 
     def _primal_dual(self, l, k):
         layout, start = self.layout, time.perf_counter()
-        l_p, k_p = layout.vector(l, "velocity"), layout.vector(k, "stress")
+        l_p, k_p = self._vector(l, "velocity"), self._vector(k, "stress")
         try:
             stats, u, lam, gamma = self.primal_dual.solve(l_p, k_p)
         finally:
@@ -242,22 +349,36 @@ class CreepingProblem:
                 obj.destroy()
 
 
+def _parts(system):
+    return (system.A, system.H, system.l, system.k) if isinstance(system, DistributedSystem) else system
+
+
+def _replicated(system):
+    """A one-rank DistributedSystem as scipy arrays (the Clarabel baseline's input)."""
+    import scipy.sparse as sp
+    A, H = ((lambda csr: sp.csr_matrix(csr[::-1], shape=m.getSize()))(m.getValuesCSR()) for m in (system.A, system.H))
+    return A, H, system.l.array.copy(), system.k.array.copy()
+
+
 def solve_creeping(case, comm=None):
     """Discretise ``case``, set up its problem and solve it once; the
     statistics count the set-up's Delassus products and KSP iterations too."""
     kernels.compile_all()       # outside the timings (numba's cache)
     compile_kernels()
     start = time.perf_counter()
-    disc, system = discretise_case(case)
+    disc, numbering, system, whole_mesh = distribute_case(case, comm)
     timings = {"assembly": time.perf_counter() - start}
-    problem = CreepingProblem(disc, system, case["rheology"], comm)
     try:
-        velocity, stress, strain, statistics = problem.solve()
+        problem = CreepingProblem(disc, system, case["rheology"], comm, numbering=numbering)
+        try:
+            velocity, stress, strain, statistics = problem.solve()
+        finally:
+            problem.destroy()
     finally:
-        problem.destroy()
+        system.destroy()
     timings.update(setup=problem.setup_seconds, solve=statistics.pop("seconds"))
     statistics["delassus_products"] += problem.setup_products
     if "ksp_iterations" in statistics:
         statistics["ksp_iterations"] += problem.setup_ksp_iterations
     return CreepingSolution(disc=disc, velocity=velocity, stress=stress, strain=strain,
-                            statistics=statistics, timings=timings)
+                            statistics=statistics, timings=timings, numbering=numbering, whole_mesh=whole_mesh)
