@@ -112,11 +112,12 @@ def test_parallel_silo_matches_serial(petsc_options):
     assert relative_difference(parallel, serial) < 1e-2
 
 
-@pytest.mark.parametrize("choice", [{}, {"petgran_A_pc_type": "cholesky"},
-                                    {"petgran_A_redundant_pc_type": "lu"}])
+@pytest.mark.parametrize("choice", [{}, {"petgran_A_pc_type": "redundant"},
+                                    {"petgran_A_pc_type": "redundant", "petgran_A_redundant_pc_type": "lu"}])
 def test_two_rank_velocity_solvers_from_the_command_line(choice):
-    """The two-rank default (CHOLMOD on each rank), a distributed Cholesky
-    (MUMPS) and a user's inner LU (CHOLMOD has none: PETSc's) all solve."""
+    """The multi-rank default (MUMPS's distributed Cholesky), CHOLMOD of the
+    whole A on every rank and a user's inner LU (CHOLMOD has none: PETSc's)
+    all solve."""
     case = poiseuille("rheology.bi=0.3", h=1 / 8)
     serial = solve_creeping(case, comm=PETSc.COMM_SELF)
     guard = OptionsGuard()
@@ -124,7 +125,7 @@ def test_two_rank_velocity_solvers_from_the_command_line(choice):
         guard.set(name, value)
     parallel = solve_creeping(case, comm=WORLD)
     guard.restore()
-    assert parallel.statistics["pc_type"] == ("cholesky" if choice.get("petgran_A_pc_type") else "redundant")
+    assert parallel.statistics["pc_type"] == choice.get("petgran_A_pc_type", "cholesky")
     assert relative_difference(parallel, serial) <= SOLVER_TOLERANCE
 
 

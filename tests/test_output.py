@@ -113,14 +113,15 @@ def test_stale_staging_of_a_dead_process_is_removed(tmp_path):
 
 
 def _interrupt(command, tmp_path, delay):
-    """SIGINT ``delay`` seconds after the solve began (its first monitor line):
-    a signal during numba's compilation or the factorisation waits for them."""
+    """SIGINT ``delay`` seconds after the solve began (its first monitor line),
+    to the process group as a terminal's Ctrl-C sends it (under mpiexec: to the
+    ranks too, not only to mpiexec, which would kill them at its own pace)."""
     process = subprocess.Popen([*command, "-petgran_monitor"], cwd=tmp_path, env=mpiexec_env(),
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     first = process.stdout.readline()
     assert "petgran fixed point" in first, first
     time.sleep(delay)
-    process.send_signal(signal.SIGINT)
+    os.killpg(process.pid, signal.SIGINT)
     stdout, stderr = process.communicate(timeout=60)
     return process.returncode, stdout, stderr
 

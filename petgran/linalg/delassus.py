@@ -3,9 +3,10 @@
 W is dense and never assembled: it is a PETSc MatShell whose ``mult`` does
 one transposed product, one KSP solve and one product.  The KSP has the
 options prefix ``petgran_A_``: a Cholesky factorisation made once by
-default (CHOLMOD serial; on two ranks every rank factors the whole A with
-CHOLMOD, PCREDUNDANT; MUMPS on more ranks), any KSP/PC from the command line
-(``-petgran_A_ksp_type cg -petgran_A_pc_type hypre`` for CG + BoomerAMG).
+default (CHOLMOD serial, MUMPS's distributed one on more ranks: no rank holds
+the whole factor), any KSP/PC from the command line (``-petgran_A_pc_type
+redundant`` for CHOLMOD of the whole A on every rank, ``-petgran_A_ksp_type
+cg -petgran_A_pc_type hypre`` for CG + BoomerAMG).
 """
 from petsc4py import PETSc
 
@@ -23,8 +24,8 @@ NATURAL = "natural"
 # iterations of hypre's defaults (bench/README.md)
 BOOMERAMG = {"pc_hypre_boomeramg_strong_threshold": "0.5", "pc_hypre_boomeramg_coarsen_type": "HMIS",
              "pc_hypre_boomeramg_interp_type": "ext+i", "pc_hypre_boomeramg_nodal_coarsen": "1"}
-# Two ranks: CHOLMOD on every rank (PCREDUNDANT) beats MUMPS's distributed
-# factorisation on the silo (bench/linear_solvers.md); more ranks: MUMPS
+# -petgran_A_pc_type redundant: CHOLMOD on every rank (as fast as MUMPS on two
+# ranks, bench/parallel/parallel.md, but each rank holds the whole factor)
 REDUNDANT_CHOLMOD = {"redundant_pc_type": "cholesky", "redundant_pc_factor_mat_solver_type": "cholmod",
                      "redundant_pc_factor_mat_ordering_type": NATURAL}
 
@@ -40,13 +41,12 @@ def velocity_solver(A):
     ksp.setType(PETSc.KSP.Type.PREONLY)
     size = A.getComm().getSize()
     defaults = {PREFIX + name: value for name, value in BOOMERAMG.items()}
-    if size == 2:
-        ksp.getPC().setType(PETSc.PC.Type.REDUNDANT)
-        # CHOLMOD only for the default inner Cholesky (it has no LU)
-        if PETSc.Options().getString(PREFIX + "redundant_pc_type", "cholesky") == "cholesky":
-            defaults.update({PREFIX + name: value for name, value in REDUNDANT_CHOLMOD.items()})
-    else:
-        ksp.getPC().setType(PETSc.PC.Type.CHOLESKY)
+    ksp.getPC().setType(PETSc.PC.Type.CHOLESKY)
+    given = PETSc.Options()
+    # CHOLMOD for a redundant inner Cholesky unless named otherwise (it has no LU)
+    if given.getString(PREFIX + "pc_type", "") == "redundant" and \
+            given.getString(PREFIX + "redundant_pc_type", "cholesky") == "cholesky":
+        defaults.update({PREFIX + name: value for name, value in REDUNDANT_CHOLMOD.items()})
     ksp.setTolerances(rtol=DEFAULT_RTOL)
     with options.inserted(defaults):
         ksp.setFromOptions()

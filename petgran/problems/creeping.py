@@ -190,7 +190,7 @@ class CreepingProblem:
             if self.comm.getSize() > 1:
                 raise InputError("the interior-point baseline (Clarabel) runs on one rank only")
             if numbering is not None:
-                self.system = _replicated(system)
+                self.system = _replicated(system, numbering)
             self.law = Law(rheology["mu"], rheology["bi"], disc.point_weights, scale, PETSc.COMM_SELF)
             self.test = StoppingTest(self.law.fb_defined)
             self.rheology = rheology
@@ -353,11 +353,13 @@ def _parts(system):
     return (system.A, system.H, system.l, system.k) if isinstance(system, DistributedSystem) else system
 
 
-def _replicated(system):
-    """A one-rank DistributedSystem as scipy arrays (the Clarabel baseline's input)."""
+def _replicated(system, numbering):
+    """A one-rank DistributedSystem as scipy arrays in the scikit-fem numbering
+    of its discretisation (the Clarabel baseline's input)."""
     import scipy.sparse as sp
-    A, H = ((lambda csr: sp.csr_matrix(csr[::-1], shape=m.getSize()))(m.getValuesCSR()) for m in (system.A, system.H))
-    return A, H, system.l.array.copy(), system.k.array.copy()
+    u, s = numbering.indices("velocity"), numbering.indices("stress")
+    A, H = (sp.csr_matrix(m.getValuesCSR()[::-1], shape=m.getSize()) for m in (system.A, system.H))
+    return A[u][:, u], H[s][:, u], system.l.array[u], system.k.array[s]
 
 
 def solve_creeping(case, comm=None):
