@@ -3,29 +3,39 @@ import numpy as np
 import scipy.sparse as sp
 
 
-def eliminate_dirichlet(disc):
+def eliminate(A, H, l, dofs, values, owned=None):
     """Symmetric elimination of the Dirichlet dofs (the lift u_D* of §4.3.2).
 
     Returns ``A, H, l, k`` with A's Dirichlet rows and columns replaced by
     the identity and l holding the Dirichlet values there, so A⁻¹(Hᵀλ + l)
-    is the full velocity; H's Dirichlet columns are zeroed so W = H A⁻¹ Hᵀ
-    stays symmetric, and k = H_D u_D is the lift's strain rate (k of 32b).
+    is the full velocity; H's Dirichlet columns are removed so W = H A⁻¹ Hᵀ
+    stays symmetric, and k = H u_D is the lift's strain rate (k of 32b).
+    ``owned`` (a bool per Dirichlet dof): where this part of a sum over ranks
+    puts the identity and the value (the rank owning the row); all by default.
     """
-    n = disc.A.shape[0]
-    dofs, values = disc.dirichlet_dofs, disc.dirichlet_values
+    n = A.shape[0]
+    owned = np.ones(len(dofs), dtype=bool) if owned is None else owned
     u_d = np.zeros(n)
     u_d[dofs] = values
     keep = np.ones(n)
     keep[dofs] = 0.0
-    A, H = disc.A.tocsr(copy=True), disc.H.tocsr(copy=True)
-    A.data *= keep[A.indices] * np.repeat(keep, np.diff(A.indptr))
-    A.eliminate_zeros()
-    A = (A + sp.diags(1.0 - keep)).tocsr()
-    l = lifted_load(disc, disc.l, u_d)
-    H.data *= keep[H.indices]
-    H.eliminate_zeros()
-    k = disc.H @ u_d
-    return A, H, l, k
+    unit = np.zeros(n)
+    unit[dofs[owned]] = 1.0
+    eliminated = A.tocsr(copy=True)
+    eliminated.data *= keep[eliminated.indices] * np.repeat(keep, np.diff(eliminated.indptr))
+    eliminated.eliminate_zeros()
+    eliminated = (eliminated + sp.diags(unit)).tocsr()
+    lifted = l - A @ u_d
+    lifted[dofs] = np.where(owned, values, 0.0)
+    columns = H.tocsr(copy=True)
+    columns.data *= keep[columns.indices]
+    columns.eliminate_zeros()
+    return eliminated, columns, lifted, H @ u_d
+
+
+def eliminate_dirichlet(disc):
+    """:func:`eliminate` on the whole discretisation ``disc``."""
+    return eliminate(disc.A, disc.H, disc.l, disc.dirichlet_dofs, disc.dirichlet_values)
 
 
 def lifted_load(disc, load, u_d=None):

@@ -27,13 +27,16 @@ def _check_size(n, what):
         raise InputError(f"{n} {what} need PETSc built with 64-bit indices")
 
 
-def _section_offsets(dmesh, counts):
-    """Global offsets of the points carrying ``counts`` dofs ({point: count} as
-    arrays), through a PetscSection and the DM's point SF; owned = offset ≥ 0
-    in PETSc's global section, a ghost's offset read from −(offset + 1)."""
+def _section_offsets(dmesh, counts, order=None):
+    """Global offsets of the points carrying ``counts`` dofs ([(points, count)]),
+    through a PetscSection (its points numbered in ``order``) and the DM's point
+    SF; owned = offset ≥ 0 in PETSc's global section, a ghost's offset read
+    from −(offset + 1)."""
     dm = dmesh.dm
     section = PETSc.Section().create(comm=dmesh.comm)
     section.setChart(*dm.getChart())
+    if order is not None:
+        section.setPermutation(PETSc.IS().createGeneral(order.astype(PETSc.IntType), comm=PETSc.COMM_SELF))
     for points, count in counts:
         for p in points:
             section.setDof(p, count)
@@ -79,7 +82,7 @@ class Numbering:
         carried = [(kind, getattr(basis, f"{kind}_dofs")) for kind in ENTITIES]
         carried = [(kind, dofs) for kind, dofs in carried if dofs.size]
         counts = [(dmesh.entity_points(kind), dofs.shape[0]) for kind, dofs in carried]
-        offsets = _section_offsets(dmesh, counts)
+        offsets = _section_offsets(dmesh, counts, dmesh.slab_order())
         (vertices, vertices_owned), = _section_offsets(dmesh, [(dmesh.vertex_points, 1)])  # (a section of its own)
         velocity = np.empty(basis.N, dtype=np.int64)
         owned = np.empty(basis.N, dtype=bool)

@@ -48,6 +48,23 @@ class DistributedMesh:
         entities = self.mesh.facets if kind == "facet" else self.mesh.edges
         return _points_of(self.dm, self.vertex_points, entities, self.tables)
 
+    def slab_order(self):
+        """The DM's points sorted along the longest extent of the rank's cells
+        (by the centroid of their vertices, then the other axes): the order of
+        the owned dofs, which keeps a factorisation's fill near the old slab
+        numbering's (bench/parallel/notes.md)."""
+        dm = self.dm
+        start, end = dm.getChart()
+        v0 = dm.getDepthStratum(0)[0]
+        xyz = dm.getCoordinatesLocal().array.reshape(-1, self.dim)
+        centre = np.empty((end - start, self.dim))
+        for depth in range(self.dim + 1):
+            p0, p1 = dm.getDepthStratum(depth)
+            vertices = np.arange(p0, p1)[:, None] if depth == 0 else _vertex_table(dm, depth, self.tables)
+            centre[p0 - start:p1 - start] = xyz[vertices - v0].mean(axis=1)
+        extent = xyz.max(axis=0, initial=0.0) - xyz.min(axis=0, initial=0.0) if len(xyz) else np.zeros(self.dim)
+        return start + np.lexsort(tuple(centre[:, a] for a in np.argsort(extent)))
+
     def ghost_points(self):
         """The local DM points another rank owns (the leaves of the point SF)."""
         if self.comm.getSize() == 1:

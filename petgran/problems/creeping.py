@@ -107,19 +107,24 @@ class DistributedSystem:
 
 
 def _dirichlet(numbering, disc):
-    """The owned Dirichlet rows and the lift u_D (a Vec): where boundaries meet,
-    the first in the case sets the value, whichever ranks hold them."""
+    """The Dirichlet dofs of this rank's discretisation, its own and those a
+    neighbour's boundary facets fix, with their values (where boundaries meet
+    the first in the case sets the value, whichever ranks hold them), and
+    whether this rank owns each."""
     rows, place, values = numbering.to_owners("velocity", numbering.velocity[disc.dirichlet_dofs],
                                               disc.dirichlet_boundary, disc.dirichlet_values)
     order = np.lexsort((place, rows))
     rows, values = rows[order], values[order]
     first = np.ones(len(rows), dtype=bool)
     first[1:] = rows[1:] != rows[:-1]
-    rows, values = rows[first], values[first]
-    u_d = numbering.assemble_vector("velocity")
-    u_d.setValues(rows.astype(PETSc.IntType), values)
-    u_d.assemble()
-    return rows.astype(PETSc.IntType), u_d
+    fixed, u_d = numbering.assemble_vector("velocity"), numbering.assemble_vector("velocity")
+    for vec, entries in ((fixed, np.ones(first.sum())), (u_d, values[first])):
+        vec.setValues(rows[first].astype(PETSc.IntType), entries)
+        vec.assemble()
+    local_fixed, local_values = numbering.local_values(fixed, "velocity"), numbering.local_values(u_d, "velocity")
+    fixed.destroy(), u_d.destroy()
+    dofs = np.flatnonzero(local_fixed > 0)
+    return dofs, local_values[dofs], numbering.owned("velocity")[dofs]
 
 
 def distribute_case(case, comm=None):
@@ -144,22 +149,12 @@ def distribute_case(case, comm=None):
         numbering = Numbering.build(dmesh, disc)
     finally:
         dmesh.destroy()
-    A = numbering.matrix(disc.A, "velocity", "velocity")
-    H = numbering.matrix(disc.H, "stress", "velocity")
-    l = numbering.assemble_vector("velocity", disc.l)
-    rows, u_d = _dirichlet(numbering, disc)
-    k = numbering.assemble_vector("stress")
-    H.mult(u_d, k)                                   # k = H u_D, the lift's strain rate (32b)
-    keep = numbering.assemble_vector("velocity")
-    keep.set(1.0)
-    keep.setValues(rows, np.zeros(len(rows)))
-    keep.assemble()
-    H.diagonalScale(R=keep)                          # H's Dirichlet columns zeroed: W stays symmetric
-    A.zeroRowsColumns(rows, 1.0, u_d, l)             # identity there, l − A u_D, and u_D at those rows
+    A, H, l, k = dirichlet.eliminate(disc.A, disc.H, disc.l, *_dirichlet(numbering, disc))
+    A, H = numbering.matrix(A, "velocity", "velocity"), numbering.matrix(H, "stress", "velocity")
+    l, k = numbering.assemble_vector("velocity", l), numbering.assemble_vector("stress", k)
     weights = numbering.assemble_vector("points", disc.point_weights)   # (a vertex's: over its ranks)
     owned_weights = weights.array.copy()
-    for vec in (u_d, keep, weights):
-        vec.destroy()
+    weights.destroy()
     return disc, numbering, DistributedSystem(A, H, l, k, owned_weights), mesh
 
 
