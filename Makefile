@@ -9,7 +9,7 @@ DEBIAN_PACKAGES := python3-petsc4py python3-mpi4py python3-h5py python3-venv pyt
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 OUT ?= out
 
-.PHONY: setup test test-serial test-mpi case-poiseuille case-silo case-silo-contrast case-silo-fields case-bagnold case-cylinder bench-inertial convergence bench-table2 bench-fig15 bench-robustness bench-linear bench-primal-dual clean
+.PHONY: setup test test-serial test-mpi case-poiseuille case-silo case-silo-contrast case-silo-fields case-bagnold case-cylinder bench-inertial convergence bench-table2 bench-fig15 bench-robustness bench-linear bench-primal-dual bench-parallel clean
 
 setup: $(VENV)/.installed
 
@@ -67,6 +67,10 @@ case-silo-fields: setup
 # The primal-dual interior point against the default and Clarabel, and its hard cases (QUICK=1: Meshes 1-2)
 bench-primal-dual: setup
 	$(PY) scripts/primal_dual.py --out bench/primal_dual $(if $(QUICK),--quick)
+
+# Serial against two ranks, silo Meshes 3-4: wall time split, memory per rank (about 8 min; QUICK=1: Mesh 3)
+bench-parallel: setup
+	$(PY) scripts/parallel.py --out bench/parallel $(if $(QUICK),--quick)
 
 # The inner path and the per-step tolerance of an inertial step, D = 0.5 to steady discharge (about 45 min)
 bench-inertial: setup

@@ -44,13 +44,16 @@ def run_case(case, out):
         summary.update(_report(case, solution, reduce))
     point_data, cell_data = _fields(disc, solution.velocity, solution.stress)
     cell_data.update(solution.cell_fields)
+    points, cells = disc.mesh.p.T, disc.mesh.t.T
     if numbering is not None:             # onto rank 0, in the whole mesh's order
         point_data = {name: numbering.in_global_order(v, "vertices") for name, v in point_data.items()}
         cell_data = {name: numbering.in_global_order(v, "cells") for name, v in cell_data.items()}
+        points = numbering.in_global_order(points, "vertices")
+        cells = numbering.in_global_order(numbering.vertex_ids[cells], "cells")
     summary["memory"] = {"peak_mb_per_rank": PETSc.COMM_WORLD.tompi4py().allgather(
         resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)}   # (Linux: kB)
     if rank == 0:
-        output.write(out, solution.whole_mesh, point_data, cell_data, summary)
+        output.write(out, points, cells, point_data, cell_data, summary)
     return summary
 
 
@@ -188,6 +191,7 @@ def run_transient(case, out, quiet=False, restart=False):
         series = checkpoint.snapshots(work, state.step)
         if not series or series[-1][0] < state.time:
             series.append((state.time, *_fields(disc, state.velocity, state.stress)))
-        output.write(out, disc.mesh, *_fields(disc, state.velocity, state.stress), summary, series=series)
+        output.write(out, disc.mesh.p.T, disc.mesh.t.T, *_fields(disc, state.velocity, state.stress), summary,
+                     series=series)
         checkpoint.finish(work)
     return summary

@@ -121,19 +121,20 @@ def _write_summary(staging, summary):
         json.dump(_jsonable({"petgran": __version__, **summary}), handle, indent=2)
 
 
-def write(directory, mesh, point_data, cell_data, summary, series=()):
-    """The fields (vertex and cell data), the time series [(t, point data, cell
-    data)] if any (one XDMF file ParaView opens as an animation) and the
-    summary, as a whole, into directory."""
+def write(directory, points, cells, point_data, cell_data, summary, series=()):
+    """The fields (vertex and cell data) on the mesh of ``points`` (n, d) and
+    ``cells`` (n_cells, d + 1), the time series [(t, point data, cell data)]
+    if any (one XDMF file ParaView opens as an animation) and the summary, as
+    a whole, into directory."""
     directory = os.path.abspath(directory)
     staging = _staging(directory)
     try:
-        cells = [(cell_type(mesh.dim()), mesh.t.T.astype(np.int64))]
-        meshio.Mesh(mesh.p.T, cells, point_data=point_data,
+        cells = [(cell_type(points.shape[1]), np.asarray(cells, dtype=np.int64))]
+        meshio.Mesh(points, cells, point_data=point_data,
                     cell_data={name: [values] for name, values in cell_data.items()}
                     ).write(os.path.join(staging, FIELDS[0]))
         if series:
-            _write_series(staging, mesh.p.T, cells, series)
+            _write_series(staging, points, cells, series)
         _write_summary(staging, summary)
         _swap_in(staging, directory)
     finally:

@@ -47,11 +47,6 @@ class CreepingSolution:
     timings: dict
     cell_fields: dict = field(default_factory=dict)   # written beside stress and pressure
     numbering: Numbering | None = None   # disc is this rank's part (None: disc is the whole)
-    whole_mesh: object = None            # the whole mesh, on rank 0 (what the output writes)
-
-    def __post_init__(self):
-        if self.numbering is None:
-            self.whole_mesh = self.disc.mesh
 
 
 def stress_scale(rheology):
@@ -130,8 +125,7 @@ def _dirichlet(numbering, disc):
 def distribute_case(case, comm=None):
     """This rank's discretisation of its cells (the mesh built on rank 0 and
     distributed, :mod:`..linalg.partition`), its global numbering and the
-    distributed system with the Dirichlet values eliminated; and the whole
-    mesh on rank 0 (None elsewhere)."""
+    distributed system with the Dirichlet values eliminated."""
     comm = comm or PETSc.COMM_WORLD
     mpi = comm.tompi4py()
     mesh, refused = None, None
@@ -144,6 +138,7 @@ def distribute_case(case, comm=None):
     if refused:
         raise InputError(refused)
     dmesh = distribute(mesh, comm)
+    del mesh                                         # no rank holds the whole mesh from here on
     try:
         disc = _discretise(dmesh.mesh, case)
         numbering = Numbering.build(dmesh, disc)
@@ -155,7 +150,7 @@ def distribute_case(case, comm=None):
     weights = numbering.assemble_vector("points", disc.point_weights)   # (a vertex's: over its ranks)
     owned_weights = weights.array.copy()
     weights.destroy()
-    return disc, numbering, DistributedSystem(A, H, l, k, owned_weights), mesh
+    return disc, numbering, DistributedSystem(A, H, l, k, owned_weights)
 
 
 def _labelled(rows, columns):
@@ -363,7 +358,7 @@ def solve_creeping(case, comm=None):
     kernels.compile_all()       # outside the timings (numba's cache)
     compile_kernels()
     start = time.perf_counter()
-    disc, numbering, system, whole_mesh = distribute_case(case, comm)
+    disc, numbering, system = distribute_case(case, comm)
     timings = {"assembly": time.perf_counter() - start}
     try:
         problem = CreepingProblem(disc, system, case["rheology"], comm, numbering=numbering)
@@ -378,4 +373,4 @@ def solve_creeping(case, comm=None):
     if "ksp_iterations" in statistics:
         statistics["ksp_iterations"] += problem.setup_ksp_iterations
     return CreepingSolution(disc=disc, velocity=velocity, stress=stress, strain=strain,
-                            statistics=statistics, timings=timings, numbering=numbering, whole_mesh=whole_mesh)
+                            statistics=statistics, timings=timings, numbering=numbering)
