@@ -4,7 +4,7 @@ VENV  := .venv
 PY    := $(VENV)/bin/python
 MPIEXEC := OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 OMPI_MCA_rmaps_base_oversubscribe=1 mpiexec
 # libglu1-mesa ... libxft2: what gmsh's PyPI wheel loads, even headless (graded silo meshes)
-DEBIAN_PACKAGES := python3-petsc4py python3-mpi4py python3-h5py python3-venv python3-matplotlib petsc-dev \
+DEBIAN_PACKAGES := python3-petsc4py python3-mpi4py python3-h5py python3-h5py-mpi python3-venv python3-matplotlib petsc-dev \
                    libglu1-mesa libgl1 libxcursor1 libxinerama1 libxft2
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 OUT ?= out
@@ -13,7 +13,8 @@ OUT ?= out
 
 setup: $(VENV)/.installed
 
-# Debian packages (PETSc 3.18 with hypre, MUMPS, CHOLMOD; petsc4py, mpi4py, h5py for /usr/bin/python3).
+# Debian packages (PETSc 3.18 with hypre, MUMPS, CHOLMOD; petsc4py, mpi4py, h5py and its MPI build for
+# /usr/bin/python3: under mpiexec the ranks write fields.h5 together).
 $(VENV)/.debian:
 	@missing=$$(for p in $(DEBIAN_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || echo $$p; done); \
 	if [ -n "$$missing" ]; then \

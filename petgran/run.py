@@ -44,16 +44,20 @@ def run_case(case, out):
         summary.update(_report(case, solution, reduce))
     point_data, cell_data = _fields(disc, solution.velocity, solution.stress)
     cell_data.update(solution.cell_fields)
-    points, cells = disc.mesh.p.T, disc.mesh.t.T
-    if numbering is not None:             # onto rank 0, in the whole mesh's order
-        point_data = {name: numbering.in_global_order(v, "vertices") for name, v in point_data.items()}
-        cell_data = {name: numbering.in_global_order(v, "cells") for name, v in cell_data.items()}
-        points = numbering.in_global_order(points, "vertices")
-        cells = numbering.in_global_order(numbering.vertex_ids[cells], "cells")
     summary["memory"] = {"peak_mb_per_rank": PETSc.COMM_WORLD.tompi4py().allgather(
         resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)}   # (Linux: kB)
-    if rank == 0:
-        output.write(out, points, cells, point_data, cell_data, summary)
+    if numbering is None:
+        if rank == 0:
+            output.write(out, disc.mesh.p.T, disc.mesh.t.T, point_data, cell_data, summary)
+        return summary
+    # every rank writes its block of each dataset, in the whole mesh's order
+    blocks = {"points": numbering.file_block(disc.mesh.p.T, "vertices")}
+    start, cells, shape = numbering.file_block(numbering.vertex_ids[disc.mesh.t.T], "cells")
+    blocks["cells"] = (start, np.rint(cells).astype(np.int64), shape)
+    blocks.update({name: numbering.file_block(v, "vertices") for name, v in point_data.items()})
+    blocks.update({name: numbering.file_block(v, "cells") for name, v in cell_data.items()})
+    center = {**{name: "Node" for name in point_data}, **{name: "Cell" for name in cell_data}}
+    output.write_blocks(out, numbering.comm.tompi4py(), blocks, center, summary)
     return summary
 
 

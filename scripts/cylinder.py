@@ -51,7 +51,7 @@ def run(out, diameter, pressure, mu=0.5, options=()):
         if result.returncode != 0:
             raise SystemExit(f"cylinder: D = {diameter}, p_ext = {pressure} failed: {message}")
         summary = _finished(out, command)
-    seconds = sum(summary["timings"].values())
+    seconds = sum(summary["timings"][phase] for phase in ("assembly", "setup", "solve"))
     u = -summary["fluxes"]["inlet"] / 1.0                      # channel width L = 1
     drag = summary["forces"]["cylinder"]["from_balance"][0]
     stress = summary["forces"]["cylinder"]["from_stress"][0]

@@ -27,6 +27,7 @@ from petgran.io.output import machine
 CASE = "cases/silo_creeping.toml"
 MESHES = {3: 10403, 4: 41509}
 MPI_ENV = {"OMPI_ALLOW_RUN_AS_ROOT": "1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1"}
+PARTS = ("assembly_mesh", "assembly_distribution", "assembly_cells", "assembly_system")
 CONFIGURATIONS = [  # (name, ranks, options)
     ("serial, CHOLMOD (default)", 1, []),
     ("2 ranks, MUMPS distributed (default)", 2, []),
@@ -50,6 +51,7 @@ def run(out, mesh, ranks, opts):
         summary = json.load(handle)
     timings = summary["timings"]
     return {"wall": wall, **{k: timings[k] for k in ("assembly", "setup", "solve")},
+            **{f"assembly_{k}": v for k, v in timings["assembly_parts"].items()},
             "rest": wall - sum(timings[k] for k in ("assembly", "setup", "solve")),
             "peak_mb": max(summary["memory"]["peak_mb_per_rank"]),
             "peak_mb_per_rank": summary["memory"]["peak_mb_per_rank"],
@@ -60,7 +62,7 @@ def run(out, mesh, ranks, opts):
 
 def median_row(samples):
     row = dict(samples[0])
-    for key in ("wall", "assembly", "setup", "solve", "rest", "peak_mb"):
+    for key in ("wall", "assembly", *PARTS, "setup", "solve", "rest", "peak_mb"):
         row[key] = statistics.median(s[key] for s in samples)
     row["walls"] = [s["wall"] for s in samples]
     return row
@@ -96,12 +98,15 @@ def main():
              f"{' --quick' if args.quick else ''} --repeats {repeats}` (`make bench-parallel`).  Medians of "
              f"{repeats} interleaved runs.  Wall: the whole process, from the outside; rest: start-up, fields "
              "and output.  Peak: the largest resident set of the run's ranks.\n",
-             "| mesh | velocity dofs | run | wall (s) | assembly | set-up | solve | rest | peak per rank (MB) | "
-             "speed-up | memory / serial | products | FB |",
+             "Assembly: mesh (rank 0) + distribution (the DMPlex of the whole mesh on rank 0, PT-Scotch, the "
+             "migration) + cells (scikit-fem on each rank's cells) + system (numbering, Dirichlet elimination, "
+             "the PETSc matrices from the owned rows).\n",
+             "| mesh | velocity dofs | run | wall (s) | assembly (mesh + distribution + cells + system) | set-up | "
+             "solve | rest | peak per rank (MB) | speed-up | memory / serial | products | FB |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['mesh']} | {r['velocity_dofs']} | {r['configuration']} | {r['wall']:.2f} | "
-                     f"{r['assembly']:.2f} | {r['setup']:.2f} | {r['solve']:.2f} | {r['rest']:.2f} | "
+                     f"{r['assembly']:.2f} ({' + '.join(f'{r[p]:.2f}' for p in PARTS)}) | {r['setup']:.2f} | {r['solve']:.2f} | {r['rest']:.2f} | "
                      f"{r['peak_mb']:.0f} | {r['speed_up']:.2f} | {r['memory_ratio']:.2f} | {r['products']} | "
                      f"{r['residual']:.2e} |")
     with open(os.path.join(args.out, "parallel.md"), "w") as handle:

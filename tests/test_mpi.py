@@ -29,7 +29,7 @@ def all_ranks_agree(flag):
 def vertex_velocity(solution):
     """The velocity at every vertex of the whole mesh, in its order, on every rank."""
     local = postprocess.vertex_velocity(solution.disc, solution.velocity)
-    return solution.numbering.in_global_order(local, "vertices", root=None)
+    return solution.numbering.in_global_order(local, "vertices")
 
 
 def relative_difference(parallel, serial):

@@ -60,6 +60,23 @@ def test_the_written_stress_satisfies_the_yield_condition(silo_run):
     assert pressure.max() > 1.0                 # a real stress field (ρgH = 8 at the floor)
 
 
+def test_two_ranks_write_the_serial_fields_together(silo_run, tmp_path):
+    """Under mpiexec -n 2 each rank writes its block of fields.h5: the file
+    holds the serial run's mesh, in its order, and its fields."""
+    command = ["mpiexec", "-n", "2", "--oversubscribe", sys.executable, "-m", "petgran.cli", "run", str(SILO),
+               "--out", str(tmp_path / "out")]
+    done = subprocess.run(command, cwd=tmp_path, env=mpiexec_env(), capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    serial, parallel = (meshio.read(d / "fields.xdmf") for d in (silo_run[1], tmp_path / "out"))
+    assert json.loads((tmp_path / "out" / "summary.json").read_text())["solver"]["ranks"] == 2
+    np.testing.assert_array_equal(parallel.points, serial.points)
+    np.testing.assert_array_equal(parallel.cells[0].data, serial.cells[0].data)
+    velocity = serial.point_data["velocity"]
+    assert np.abs(parallel.point_data["velocity"] - velocity).max() < 1e-6 * np.abs(velocity).max()
+    for name in ("stress", "pressure"):
+        assert np.abs(parallel.cell_data[name][0] - serial.cell_data[name][0]).max() < 1e-6
+
+
 def test_history_columns_are_labelled(silo_run):
     _, out = silo_run
     history = json.loads((out / "summary.json").read_text())["solver"]["history"]

@@ -156,6 +156,60 @@ def _write_series(staging, points, cells, series):
         os.chdir(here)
 
 
+_XDMF_TYPES = {1: "Scalar", 2: "Vector", 3: "Tensor"}      # by the rank of a field's values
+
+
+def _data_item(name, shape, dtype):
+    kind = "Int" if np.issubdtype(dtype, np.integer) else "Float"
+    return (f'<DataItem DataType="{kind}" Dimensions="{" ".join(map(str, shape))}" Format="HDF" '
+            f'Precision="8">{FIELDS[1]}:/{name}</DataItem>')
+
+
+def _xdmf(shapes, d, center):
+    """fields.xdmf over fields.h5's datasets (the layout meshio writes and reads)."""
+    geometry = {2: "XY", 3: "XYZ"}[d]
+    topology = {2: "Triangle", 3: "Tetrahedron"}[d]
+    n_cells = shapes["cells"][0][0]
+    attributes = "".join(
+        f'<Attribute Name="{name}" AttributeType="{_XDMF_TYPES[len(shape)]}" Center="{center[name]}">'
+        f'{_data_item(name, shape, dtype)}</Attribute>'
+        for name, (shape, dtype) in shapes.items() if name not in ("points", "cells"))
+    return ('<Xdmf Version="3.0"><Domain><Grid Name="Grid">'
+            f'<Geometry GeometryType="{geometry}">{_data_item("points", *shapes["points"])}</Geometry>'
+            f'<Topology TopologyType="{topology}" NumberOfElements="{n_cells}" NodesPerElement="{d + 1}">'
+            f'{_data_item("cells", *shapes["cells"])}</Topology>{attributes}</Grid></Domain></Xdmf>')
+
+
+def write_blocks(directory, comm, blocks, center, summary):
+    """The output contract written by every rank of ``comm`` (mpi4py) at
+    once: ``blocks`` {name: (start, values, global shape)} holds this rank's
+    contiguous block of each dataset of the whole mesh — "points" (n, d),
+    "cells" (n_cells, d + 1) and the fields, ``center`` {field: "Node" |
+    "Cell"} — written in parallel into fields.h5 (h5py's MPI build); rank 0
+    writes fields.xdmf and the summary.  As :func:`write`: whole or not at all."""
+    import h5py
+    if comm.size > 1 and not h5py.get_config().mpi:
+        raise InputError("writing from several ranks needs h5py's MPI build (Debian: python3-h5py-mpi)")
+    directory = os.path.abspath(directory)
+    staging = comm.bcast(_staging(directory) if comm.rank == 0 else None)
+    try:
+        with h5py.File(os.path.join(staging, FIELDS[1]), "w",
+                       **({"driver": "mpio", "comm": comm} if comm.size > 1 else {})) as h5:
+            for name, (start, values, shape) in blocks.items():    # collective: every rank, same order
+                dataset = h5.create_dataset(name, shape=shape, dtype=np.int64 if name == "cells" else np.float64)
+                if len(values):
+                    dataset[start:start + len(values)] = values
+        comm.barrier()
+        if comm.rank == 0:
+            shapes = {name: (shape, np.int64 if name == "cells" else np.float64) for name, (_, _, shape) in blocks.items()}
+            with open(os.path.join(staging, FIELDS[0]), "w") as handle:
+                handle.write(_xdmf(shapes, blocks["points"][2][1], center))
+            _write_summary(staging, summary)
+            _swap_in(staging, directory)
+    finally:
+        discard_staging()
+
+
 def write_failure(directory, summary):
     """A failed run: directory holds only its summary (no fields)."""
     directory = os.path.abspath(directory)

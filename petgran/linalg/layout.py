@@ -1,7 +1,6 @@
-"""PETSc objects from the discretisation: distributed AIJ matrices and vectors.
-
-Parallel model: the mesh and the scipy matrices are replicated on every rank
-(2D meshes of millions of cells fit); velocity nodes and constraint points
+"""PETSc objects from a whole discretisation held on every rank (the time
+stepper's and the rate-dependent viscosity's; creeping runs are distributed
+from the mesh on, :mod:`.numbering`): velocity nodes and constraint points
 are renumbered along the longest extent of the domain so that each rank owns
 a contiguous slab, and each rank inserts only the rows it owns.
 """

@@ -215,20 +215,50 @@ class Numbering:
                    for c in range(values.shape[1])]
         return np.stack(columns, axis=1)
 
-    def in_global_order(self, values, where, root=0):
-        """Per-vertex or per-cell values (``where``) of every rank in the global
-        mesh's order, on rank ``root`` (None elsewhere), or on every rank (root None)."""
-        ids, mine = (self.vertex_ids, self.vertices_owned) if where == "vertices" else (self.cell_ids, slice(None))
-        mpi = self.comm.tompi4py()
-        part = (ids[mine], np.asarray(values)[mine])
-        parts = mpi.allgather(part) if root is None else mpi.gather(part, root=root)
-        if parts is None:
-            return None
-        n = self.global_vertices if where == "vertices" else self.global_cells
-        out = np.empty((n, *part[1].shape[1:]), dtype=part[1].dtype)
+    def in_global_order(self, values, where):
+        """Per-vertex or per-cell values (``where``) of every rank in the whole
+        mesh's order, on every rank (a check's, not the output's: that is
+        :meth:`file_block`)."""
+        ids, mine = self._written(where)
+        parts = self.comm.tompi4py().allgather((ids[mine], np.asarray(values)[mine]))
+        out = np.empty((self._count(where), *parts[0][1].shape[1:]), dtype=parts[0][1].dtype)
         for index, value in parts:
             out[index] = value
         return out
+
+    def file_block(self, values, where):
+        """(start, block, shape): this rank's contiguous block of per-vertex or
+        per-cell ``values`` in the whole mesh's order (the ranks split that
+        order evenly; one PETSc scatter), for a parallel write."""
+        ids, mine = self._written(where)
+        values = np.asarray(values, dtype=float)[mine]
+        tail = values.shape[1:]
+        width = int(np.prod(tail, dtype=int))
+        n, rank, size = self._count(where), self.comm.getRank(), self.comm.getSize()
+        counts = np.full(size, n // size) + (np.arange(size) < n % size)
+        start = int(counts[:rank].sum())
+        source = PETSc.Vec().createMPI((values.size, n * width), comm=self.comm)
+        target = PETSc.Vec().createMPI((int(counts[rank]) * width, n * width), comm=self.comm)
+        source.array[:] = values.ravel()
+        first = source.getOwnershipRange()[0]
+        frm = PETSc.IS().createGeneral(np.arange(first, first + values.size, dtype=PETSc.IntType), comm=self.comm)
+        to = PETSc.IS().createGeneral((ids[mine][:, None] * width + np.arange(width)).ravel().astype(PETSc.IntType),
+                                      comm=self.comm)
+        scatter = PETSc.Scatter().create(source, frm, target, to)
+        scatter.scatter(source, target, addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
+        block = target.array.reshape(-1, *tail).copy()
+        for obj in (scatter, frm, to, source, target):
+            obj.destroy()
+        return start, block, (n, *tail)
+
+    def _written(self, where):
+        """The whole mesh's index of each local vertex or cell and which this rank writes."""
+        if where == "vertices":
+            return self.vertex_ids, self.vertices_owned
+        return self.cell_ids, np.ones(len(self.cell_ids), dtype=bool)
+
+    def _count(self, where):
+        return self.global_vertices if where == "vertices" else self.global_cells
 
     def owned_values(self, values, kind):
         """This rank's owned entries of a local array, in global order."""

@@ -122,12 +122,21 @@ def _dirichlet(numbering, disc):
     return dofs, local_values[dofs], numbering.owned("velocity")[dofs]
 
 
-def distribute_case(case, comm=None):
+def distribute_case(case, comm=None, timings=None):
     """This rank's discretisation of its cells (the mesh built on rank 0 and
     distributed, :mod:`..linalg.partition`), its global numbering and the
-    distributed system with the Dirichlet values eliminated."""
+    distributed system with the Dirichlet values eliminated; ``timings``
+    (a dict) receives the seconds of each stage."""
     comm = comm or PETSc.COMM_WORLD
     mpi = comm.tompi4py()
+    timings = {} if timings is None else timings
+    clock = [time.perf_counter()]
+
+    def stage(name):
+        now = time.perf_counter()
+        timings[name] = now - clock[0]
+        clock[0] = now
+
     mesh, refused = None, None
     if comm.getRank() == 0:
         try:
@@ -137,10 +146,13 @@ def distribute_case(case, comm=None):
     refused = mpi.bcast(refused)
     if refused:
         raise InputError(refused)
+    stage("mesh")
     dmesh = distribute(mesh, comm)
     del mesh                                         # no rank holds the whole mesh from here on
+    stage("distribution")
     try:
         disc = _discretise(dmesh.mesh, case)
+        stage("cells")
         numbering = Numbering.build(dmesh, disc)
     finally:
         dmesh.destroy()
@@ -150,6 +162,7 @@ def distribute_case(case, comm=None):
     weights = numbering.assemble_vector("points", disc.point_weights)   # (a vertex's: over its ranks)
     owned_weights = weights.array.copy()
     weights.destroy()
+    stage("system")
     return disc, numbering, DistributedSystem(A, H, l, k, owned_weights)
 
 
@@ -358,8 +371,9 @@ def solve_creeping(case, comm=None):
     kernels.compile_all()       # outside the timings (numba's cache)
     compile_kernels()
     start = time.perf_counter()
-    disc, numbering, system = distribute_case(case, comm)
-    timings = {"assembly": time.perf_counter() - start}
+    parts = {}
+    disc, numbering, system = distribute_case(case, comm, parts)
+    timings = {"assembly": time.perf_counter() - start, "assembly_parts": parts}
     try:
         problem = CreepingProblem(disc, system, case["rheology"], comm, numbering=numbering)
         try:
