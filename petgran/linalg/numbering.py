@@ -106,7 +106,7 @@ class Numbering:
                    vertex_ids=dmesh.vertex_ids, cell_ids=dmesh.cell_ids, global_vertices=dmesh.global_vertices,
                    global_cells=dmesh.global_cells)
 
-    # -- index maps of the two kinds of rows ------------------------------------------
+    # -- index maps of the kinds of entries ------------------------------------------
     def indices(self, kind):
         """Global index of each local entry of ``kind``: "velocity" (dofs),
         "stress" (s components per point), "points" or "vertices"."""
