@@ -160,7 +160,9 @@ class Numbering:
             csr=(csr.indptr.astype(PETSc.IntType), csr.indices.astype(PETSc.IntType), csr.data))
         if rows == cols == "velocity":
             wrapper.setBlockSize(self.dim)     # (BoomerAMG's nodal coarsening)
-        mat = wrapper.duplicate(copy=True)     # the matrix owns its memory (a factor may outlive the arrays)
+        if self.comm.getSize() > 1:            # MPIAIJ copies the arrays
+            return wrapper
+        mat = wrapper.duplicate(copy=True)     # SeqAIJ wraps them: the matrix must own its memory
         wrapper.destroy()
         return mat
 
