@@ -237,14 +237,15 @@ class CreepingProblem:
         return sum(c.products for c in counters), sum(c.ksp_iterations for c in counters)
 
     def set_friction(self, mu):
-        """μ per constraint point (scikit-fem order, replicated): a new law, the same A."""
+        """μ per constraint point of disc (scikit-fem order): a new law, the same A."""
         self.law.set_friction(mu if self.kind == "interior_point" else self.layout.local_points(mu))
 
     def solve(self, l=None, k=None, lam0=None):
-        """Solve for the load l and lift k (replicated arrays in scikit-fem
+        """Solve for the load l and lift k (arrays in disc's scikit-fem
         numbering; the system's own by default) from λ0 ((n_Q, s) or flat;
-        zero by default).  Returns (velocity, λ, γ, statistics); the
-        statistics count this solve's Delassus products and velocity solves."""
+        zero by default).  Returns (velocity, λ, γ, statistics), the arrays
+        in disc's numbering; the statistics count this solve's Delassus
+        products and velocity solves."""
         _, _, l_sys, k_sys = _parts(self.system)
         l = l_sys if l is None else l
         k = k_sys if k is None else k
