@@ -32,7 +32,7 @@ def run_case(case, out):
             output.write_failure(out, _summary(case, solver={"converged": False, "error": str(err)}))
         raise
     disc, numbering = solution.disc, solution.numbering
-    reduce = _whole if numbering is None else numbering.reduce
+    reduce = reference.whole if numbering is None else numbering.reduce
     mesh_sizes = ({"vertices": disc.mesh.p.shape[1], "cells": disc.mesh.t.shape[1], "velocity_dofs": disc.basis.N,
                    "constraint_points": disc.n_points} if numbering is None else
                   {"vertices": numbering.global_vertices, "cells": numbering.global_cells,
@@ -61,23 +61,20 @@ def run_case(case, out):
     return summary
 
 
-def _whole(value, op):
-    return value
-
-
 def _boundary_reaction(solution, name, reduce):
     """postprocess.boundary_reaction over the ranks: the residual summed over
     the ranks' cells, each dof counted by its owner, the boundary's dofs
     marked by any rank holding one of its facets."""
     disc, numbering = solution.disc, solution.numbering
-    residual = postprocess.momentum_residual(disc, solution.velocity, solution.stress)
-    marks = postprocess.boundary_components(disc, name)
     if numbering is None:
-        return -marks @ residual
-    whole = lambda values: numbering.local_values(numbering.assemble_vector("velocity", values), "velocity")  # noqa: E731
-    owned = numbering.owned("velocity")
-    residual = whole(residual) * owned
-    return np.array([-reduce(float((whole(m) > 0) @ residual), "sum") for m in marks])
+        return postprocess.boundary_reaction(disc, solution.velocity, solution.stress, name)
+
+    def summed(values):            # over the ranks, read back at this rank's dofs
+        return numbering.local_values(numbering.assemble_vector("velocity", values), "velocity")
+    residual = summed(postprocess.momentum_residual(disc, solution.velocity, solution.stress))
+    residual *= numbering.owned("velocity")
+    marks = postprocess.boundary_components(disc, name)
+    return np.array([-reduce(float((summed(m) > 0) @ residual), "sum") for m in marks])
 
 
 def _report(case, solution, reduce):

@@ -4,14 +4,15 @@
 
 Runs ``cases/silo_creeping.toml`` (Table 2, FB < 1e-2) on Meshes 3 and 4,
 serially (CHOLMOD) and on two ranks with each two-rank velocity solver:
-MUMPS's distributed Cholesky (its parallel ordering, PT-Scotch) and CHOLMOD
-on every rank (PCREDUNDANT).  Every configuration runs ``--repeats`` times,
-interleaved, and the medians are reported: the whole run's wall time (the
-process, from the outside), its assembly (mesh, distribution, local
-assembly, elimination), set-up (factorisation, solver), solve and the rest
-(start-up, fields, output), the peak resident memory of each rank, the
-Delassus products and the residual, and the speed-up and memory ratio
-against the serial run.  Writes OUT/parallel.md and OUT/parallel.json.
+MUMPS's distributed Cholesky (its analysis on rank 0: Debian's MUMPS has no
+parallel ordering) and CHOLMOD on every rank (PCREDUNDANT).  Every
+configuration runs ``--repeats`` times, interleaved, and the medians are
+reported: the whole run's wall time (the process, from the outside), its
+assembly (mesh, distribution, local assembly, elimination), set-up
+(factorisation, solver), solve and the rest (start-up, fields, output), the
+peak resident memory of each rank, the Delassus products and the residual,
+and the speed-up and memory ratio against the serial run.  Writes
+OUT/parallel.md and OUT/parallel.json.
 --quick: Mesh 3 only, one repeat.
 """
 import argparse
@@ -106,7 +107,8 @@ def main():
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['mesh']} | {r['velocity_dofs']} | {r['configuration']} | {r['wall']:.2f} | "
-                     f"{r['assembly']:.2f} ({' + '.join(f'{r[p]:.2f}' for p in PARTS)}) | {r['setup']:.2f} | {r['solve']:.2f} | {r['rest']:.2f} | "
+                     f"{r['assembly']:.2f} ({' + '.join(f'{r[p]:.2f}' for p in PARTS)}) | {r['setup']:.2f} | "
+                     f"{r['solve']:.2f} | {r['rest']:.2f} | "
                      f"{r['peak_mb']:.0f} | {r['speed_up']:.2f} | {r['memory_ratio']:.2f} | {r['products']} | "
                      f"{r['residual']:.2e} |")
     with open(os.path.join(args.out, "parallel.md"), "w") as handle:

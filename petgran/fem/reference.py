@@ -41,11 +41,12 @@ def poiseuille_flux(re, bi):
     return re / 3.0 * max(1.0 - bi, 0.0) ** 2 * (2.0 + bi)
 
 
-def _whole(value, op):
+def whole(value, op):
+    """The ``reduce`` of a basis holding the whole mesh: nothing to combine."""
     return value
 
 
-def shear_flow_errors(basis, u, velocity, shear, top_speed, reduce=_whole):
+def shear_flow_errors(basis, u, velocity, shear, top_speed, reduce=whole):
     """Relative L∞ and H¹ errors of the dof vector u against the shear flow
     u = (velocity(y), 0[, 0]) with du_x/dy = shear(y) (2D, or a 3D slab) and
     max |u| = top_speed.
@@ -84,7 +85,7 @@ def shear_flow_errors(basis, u, velocity, shear, top_speed, reduce=_whole):
     return {"linf": linf / top_speed, "h1": float(h1 / np.sqrt(reduce(float(h1_exact.assemble(basis)), "sum")))}
 
 
-def poiseuille_errors(basis, u, case, reduce=_whole):
+def poiseuille_errors(basis, u, case, reduce=whole):
     re, bi = case["rheology"]["re"], case["rheology"]["bi"]
     return shear_flow_errors(basis, u, lambda y: poiseuille_velocity(y, re, bi),
                              lambda y: poiseuille_shear(y, re, bi), poiseuille_velocity(np.zeros(1), re, bi)[0],
@@ -124,7 +125,7 @@ def bagnold_stress(case):
     return sigma
 
 
-def bagnold_errors(basis, u, case, reduce=_whole):
+def bagnold_errors(basis, u, case, reduce=whole):
     y = basis.doflocs[1]
     if reduce(float(y.min()), "min") < -1e-12 or reduce(float(y.max()), "max") > 1.0 + 1e-12:
         raise InputError(f"the bagnold reference is a layer 0 <= y <= 1, the mesh spans y in [{y.min()}, {y.max()}]")
@@ -136,7 +137,7 @@ REFERENCES = {"poiseuille": poiseuille_errors, "bagnold": bagnold_errors}
 STRESSES = {"bagnold": bagnold_stress}      # closed forms a boundary's traction = "reference" takes σ_ext from
 
 
-def errors(kind, basis, u, case, reduce=_whole):
+def errors(kind, basis, u, case, reduce=whole):
     if kind not in REFERENCES:
         raise InputError(f"unknown reference kind {kind!r}; known: {', '.join(REFERENCES)}")
     return REFERENCES[kind](basis, u, case, reduce)

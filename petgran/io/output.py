@@ -201,7 +201,8 @@ def write_blocks(directory, comm, blocks, center, summary):
                     dataset[start:start + len(values)] = values
         comm.barrier()
         if comm.rank == 0:
-            shapes = {name: (shape, np.int64 if name == "cells" else np.float64) for name, (_, _, shape) in blocks.items()}
+            shapes = {name: (shape, np.int64 if name == "cells" else np.float64)
+                      for name, (_, _, shape) in blocks.items()}
             with open(os.path.join(staging, FIELDS[0]), "w") as handle:
                 handle.write(_xdmf(shapes, blocks["points"][2][1], center))
             _write_summary(staging, summary)

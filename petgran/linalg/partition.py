@@ -65,13 +65,6 @@ class DistributedMesh:
         extent = xyz.max(axis=0, initial=0.0) - xyz.min(axis=0, initial=0.0) if len(xyz) else np.zeros(self.dim)
         return start + np.lexsort(tuple(centre[:, a] for a in np.argsort(extent)))
 
-    def ghost_points(self):
-        """The local DM points another rank owns (the leaves of the point SF)."""
-        if self.comm.getSize() == 1:
-            return np.zeros(0, dtype=np.int64)
-        leaves = self.dm.getPointSF().getGraph()[1]
-        return np.zeros(0, dtype=np.int64) if leaves is None else np.asarray(leaves)
-
     def destroy(self):
         self.dm.destroy()
 
@@ -98,6 +91,8 @@ def _points_of(dm, vertex_points, entities, cache):
     """DM points of the scikit-fem entities given by their vertices (k, n):
     the points of depth k − 1 whose vertex sets they are."""
     k = entities.shape[0]
+    if entities.shape[1] == 0:
+        return np.zeros(0, dtype=np.int64)
     start = dm.getDepthStratum(k - 1)[0]
     keys = _vertex_table(dm, k - 1, cache)
     wanted = np.sort(vertex_points[entities].T, axis=1)
@@ -118,8 +113,8 @@ def _label_boundaries(dm, mesh, names, cache):
     vertex_points = np.arange(mesh.p.shape[1]) + n_cells      # createFromCellList's numbering
     for name in names:
         facets = mesh.facets[:, mesh.boundaries[name]]
-        faces = _points_of(dm, vertex_points, facets, cache) if facets.size else np.zeros(0, dtype=np.int64)
-        dm.getLabel(_LABEL + name).setStratumIS(1, PETSc.IS().createGeneral(faces.astype(PETSc.IntType), comm=PETSc.COMM_SELF))
+        faces = _points_of(dm, vertex_points, facets, cache).astype(PETSc.IntType)
+        dm.getLabel(_LABEL + name).setStratumIS(1, PETSc.IS().createGeneral(faces, comm=PETSc.COMM_SELF))
 
 
 def _original_ids(dm, sf, n_roots):
@@ -182,6 +177,6 @@ def distribute(mesh, comm=None):
         faces = label.getStratumIS(1).getIndices() if label.getStratumSize(1) else []   # (an empty stratum has no IS)
         boundaries[name] = np.flatnonzero(np.isin(facet_points, faces))
     local = local.with_boundaries(boundaries) if boundaries else local
-    return DistributedMesh(comm=comm, dm=dm, tables=cache, mesh=local, vertex_points=vertex_points, cell_points=cell_points,
-                           vertex_ids=ids[vertex_points] - n_cells, cell_ids=ids[cell_points],
+    return DistributedMesh(comm=comm, dm=dm, tables=cache, mesh=local, vertex_points=vertex_points,
+                           cell_points=cell_points, vertex_ids=ids[vertex_points] - n_cells, cell_ids=ids[cell_points],
                            global_vertices=n_vertices, global_cells=n_cells)
