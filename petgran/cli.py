@@ -195,14 +195,15 @@ def _help(case):
     """-help: petgran's options, then the case set up (not solved) so that
     PETSc lists the options of its solvers."""
     from . import options
-    from .problems.creeping import CreepingProblem, discretise_case
+    from .problems.creeping import CreepingProblem, distribute_case
 
     def run():
         if _rank() == 0:
             print("petgran's options (petgran options lists them without a case):\n  "
                   + "\n  ".join(options.listing()))
-        disc, system = discretise_case(case)
-        CreepingProblem(disc, system, case["rheology"]).destroy()
+        disc, numbering, system = distribute_case(case)
+        CreepingProblem(disc, system, case["rheology"], numbering=numbering).destroy()
+        system.destroy()
         return 0
     return _failure(run)
 

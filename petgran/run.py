@@ -33,11 +33,7 @@ def run_case(case, out):
         raise
     disc, numbering = solution.disc, solution.numbering
     reduce = reference.whole if numbering is None else numbering.reduce
-    mesh_sizes = ({"vertices": disc.mesh.p.shape[1], "cells": disc.mesh.t.shape[1], "velocity_dofs": disc.basis.N,
-                   "constraint_points": disc.n_points} if numbering is None else
-                  {"vertices": numbering.global_vertices, "cells": numbering.global_cells,
-                   "velocity_dofs": numbering.sizes("velocity")[1], "constraint_points": numbering.sizes("points")[1]})
-    summary = _summary(case, mesh=mesh_sizes, solver=solution.statistics, timings=solution.timings)
+    summary = _summary(case, mesh=_mesh_sizes(disc, numbering), solver=solution.statistics, timings=solution.timings)
     if "reference" in case:
         summary["errors"] = reference.errors(case["reference"]["kind"], disc.basis, solution.velocity, case, reduce)
     if "report" in case:
@@ -50,15 +46,34 @@ def run_case(case, out):
         if rank == 0:
             output.write(out, disc.mesh.p.T, disc.mesh.t.T, point_data, cell_data, summary)
         return summary
-    # every rank writes its block of each dataset, in the whole mesh's order
+    fields, center = _blocks(numbering, point_data, cell_data)
+    output.write_blocks(out, numbering.comm.tompi4py(), {**_mesh_blocks(numbering, disc), **fields}, center, summary)
+    return summary
+
+
+def _mesh_sizes(disc, numbering):
+    """The whole mesh's sizes (of ``disc`` itself without a numbering)."""
+    if numbering is None:
+        return {"vertices": disc.mesh.p.shape[1], "cells": disc.mesh.t.shape[1], "velocity_dofs": disc.basis.N,
+                "constraint_points": disc.n_points}
+    return {"vertices": numbering.global_vertices, "cells": numbering.global_cells,
+            "velocity_dofs": numbering.sizes("velocity")[1], "constraint_points": numbering.sizes("points")[1]}
+
+
+def _mesh_blocks(numbering, disc):
+    """This rank's blocks of the whole mesh's points and cells (every rank
+    writes its block of each dataset, in the whole mesh's order)."""
     blocks = {"points": numbering.file_block(disc.mesh.p.T, "vertices")}
     start, cells, shape = numbering.file_block(numbering.vertex_ids[disc.mesh.t.T], "cells")
     blocks["cells"] = (start, np.rint(cells).astype(np.int64), shape)
-    blocks.update({name: numbering.file_block(v, "vertices") for name, v in point_data.items()})
+    return blocks
+
+
+def _blocks(numbering, point_data, cell_data):
+    """This rank's block of each vertex and cell field, and their centres."""
+    blocks = {name: numbering.file_block(v, "vertices") for name, v in point_data.items()}
     blocks.update({name: numbering.file_block(v, "cells") for name, v in cell_data.items()})
-    center = {**{name: "Node" for name in point_data}, **{name: "Cell" for name in cell_data}}
-    output.write_blocks(out, numbering.comm.tompi4py(), blocks, center, summary)
-    return summary
+    return blocks, {**{name: "Node" for name in point_data}, **{name: "Cell" for name in cell_data}}
 
 
 def _boundary_reaction(solution, name, reduce):
@@ -133,7 +148,7 @@ def run_transient(case, out, quiet=False, restart=False):
     refused = None
     if rank == 0:                                 # rank 0 owns the files; every rank hears a refusal
         try:
-            checkpoint.start(work, case, restart)
+            checkpoint.start(work, case, restart, comm.size)
         except InputError as err:
             refused = str(err)
     refused = comm.bcast(refused)
@@ -141,34 +156,35 @@ def run_transient(case, out, quiet=False, restart=False):
         raise InputError(refused)
     start = time.perf_counter()
     inertial = InertialProblem(case)
-    disc, dt = inertial.disc, inertial.dt
+    disc, numbering, dt = inertial.disc, inertial.numbering, inertial.dt
     state, history = inertial.initial_state(), []
-    if restart:
-        step, t, velocity, stress, strain, history = checkpoint.load(work)
-        state = State(step, t, velocity, stress, strain)
     steps = int(math.ceil(control["final_time"] / dt - 1e-9))
     window_steps = max(1, int(round(control["steady_window"] / dt)))
     ended = "final time"
     try:
+        if restart:
+            step, t, velocity, stress, strain, history = checkpoint.load(work, numbering.cell_ids, comm)
+            state = State(step, t, velocity, stress, strain)
         while state.step < steps:
             began = time.perf_counter()
             state, stats = inertial.step(state)
             rate = inertial.discharge(state.velocity)
             history.append((state.step, state.time, rate, stats["delassus_products"],
                             stats["fixed_point_iterations"], stats["stopping_residual"], time.perf_counter() - began))
-            if rank == 0:
-                if not quiet:
-                    mean = np.mean([row[6] for row in history[-window_steps:]])
-                    print(f"step {state.step:5d}  t {state.time:8.3f}  Q {rate:.5f}  products "
-                          f"{stats['delassus_products']:4d}  residual {stats['stopping_residual']:.1e}  "
-                          f"{history[-1][6]:.2f} s/step  ETA {mean * (steps - state.step):.0f} s", flush=True)
-                if state.step % control["output_every"] == 0:
-                    checkpoint.save_snapshot(work, state.step, state.time, *_fields(disc, state.velocity,
-                                                                                     state.stress))
-                if state.step % control["checkpoint_every"] == 0:
-                    checkpoint.save(work, case, state, history)
-            if steady([row[1] for row in history], [row[2] for row in history], control["steady_window"],
-                      control["steady_tol"]):
+            if rank == 0 and not quiet:
+                mean = np.mean([row[6] for row in history[-window_steps:]])
+                print(f"step {state.step:5d}  t {state.time:8.3f}  Q {rate:.5f}  products "
+                      f"{stats['delassus_products']:4d}  residual {stats['stopping_residual']:.1e}  "
+                      f"{history[-1][6]:.2f} s/step  ETA {mean * (steps - state.step):.0f} s", flush=True)
+            if state.step % control["output_every"] == 0:
+                fields, center = _blocks(numbering, *_fields(disc, state.velocity, state.stress))
+                checkpoint.save_snapshot(work, rank, state.step, state.time,
+                                         {name: (*block, center[name]) for name, block in fields.items()})
+            if state.step % control["checkpoint_every"] == 0:
+                checkpoint.save(work, case, state, history, numbering.cell_ids, comm)
+            done = steady([row[1] for row in history], [row[2] for row in history], control["steady_window"],
+                          control["steady_tol"]) if rank == 0 else None
+            if comm.bcast(done):                  # (rank 0's history decides for all)
                 ended = "steady discharge"
                 break
     except ConvergenceError as err:
@@ -178,21 +194,21 @@ def run_transient(case, out, quiet=False, restart=False):
         raise
     finally:
         inertial.destroy()
-    summary = _summary(case, mesh={"vertices": disc.mesh.p.shape[1], "cells": disc.mesh.t.shape[1],
-                                   "velocity_dofs": disc.basis.N, "constraint_points": disc.n_points},
+    summary = _summary(case, mesh=_mesh_sizes(disc, numbering),
                        solver={"converged": True, "stopping_test": inertial.problem.test.describe(),
-                               "ranks": PETSc.COMM_WORLD.getSize()},
+                               "ranks": comm.size},
                        time={"ended": ended, "steps": state.step, "time": state.time,
                              **_discharge(history, window_steps),
                              "cost_at_the_end": _steady_cost(history, window_steps)},
                        steps=_step_table(history),
                        timings={"assembly": inertial.assembly_seconds, "setup": inertial.problem.setup_seconds,
                                 "run": time.perf_counter() - start})
+    fields, center = _blocks(numbering, *_fields(disc, state.velocity, state.stress))
+    series = [(t, {name: block[:3] for name, block in saved.items()}, {name: block[3] for name, block in saved.items()})
+              for t, saved in checkpoint.snapshots(work, rank, state.step)]
+    if not series or series[-1][0] < state.time:
+        series.append((state.time, fields, center))
+    output.write_blocks(out, comm, {**_mesh_blocks(numbering, disc), **fields}, center, summary, series=series)
     if rank == 0:
-        series = checkpoint.snapshots(work, state.step)
-        if not series or series[-1][0] < state.time:
-            series.append((state.time, *_fields(disc, state.velocity, state.stress)))
-        output.write(out, disc.mesh.p.T, disc.mesh.t.T, *_fields(disc, state.velocity, state.stress), summary,
-                     series=series)
         checkpoint.finish(work)
     return summary

@@ -121,7 +121,7 @@ def test_the_closest_point_is_found_among_facets_of_very_different_lengths():
     scheme = Characteristics(velocity_basis(graded_rectangle()))
     # Seven midpoints of tiny bottom facets are nearer than that of the left
     # facet [0, 1/3] holding the closest point.
-    closest, _ = scheme.project(np.array([[-0.1], [0.05]]))
+    closest, _, _ = scheme.project(np.array([[-0.1], [0.05]]))
     assert np.allclose(closest[:, 0], [0.0, 0.05], rtol=0, atol=1e-15)
 
 

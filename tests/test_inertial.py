@@ -114,7 +114,7 @@ def test_a_killed_run_restarts_on_the_uninterrupted_trajectory(tmp_path, uninter
     process = subprocess.Popen([sys.executable, "-m", "petgran.cli", "run", str(DISCHARGE), *SHORT, "--out",
                                 str(out)], cwd=tmp_path, env=subprocess_env(), stdout=subprocess.PIPE,
                                stderr=subprocess.PIPE, text=True)
-    checkpoint = tmp_path / ".out.petgran-work" / "checkpoint.npz"
+    checkpoint = tmp_path / ".out.petgran-work" / "checkpoint.json"
     deadline = time.time() + 120
     while time.time() < deadline:                     # kill it once a few steps are checkpointed
         line = process.stdout.readline()
@@ -153,7 +153,34 @@ def test_two_ranks_give_the_serial_discharge(tmp_path, uninterrupted, ranks):
     assert result.returncode == 0, result.stderr
     _, parallel = _history(tmp_path / "out")
     _, serial = _history(uninterrupted)
-    # each step is solved to FB < 1e-2; measured 5e-11 relative over the 8 steps (the folded ADMM
+    # each step is solved to FB < 1e-2; measured 1.5e-9 relative over the 8 steps (the folded ADMM
     # took the same path on both), but two runs may stop a step at different iterates: the bound
     # is the solver's (8e-5 relative where they did, at FB < 3e-3; 7e-3 for APGD's Cadoux loop)
     assert np.abs(parallel - serial).max() <= 5e-3 * np.abs(serial).max()
+    # the ranks wrote the serial run's series: the same mesh, times and fields (2e-7 apart measured)
+    import meshio
+    series = [meshio.xdmf.TimeSeriesReader(str(out / "series.xdmf")) for out in (tmp_path / "out", uninterrupted)]
+    (points, cells), (serial_points, serial_cells) = (reader.read_points_cells() for reader in series)
+    np.testing.assert_array_equal(points, serial_points)
+    np.testing.assert_array_equal(cells[0].data, serial_cells[0].data)
+    assert series[0].num_steps == series[1].num_steps == 4
+    for k in range(4):
+        (t, fields, _), (serial_t, serial_fields, _) = (reader.read_data(k) for reader in series)
+        assert t == serial_t
+        velocity, serial_velocity = fields["velocity"], serial_fields["velocity"]
+        assert np.abs(velocity - serial_velocity).max() <= 5e-3 * np.abs(serial_velocity).max()
+
+
+def test_a_restart_on_another_number_of_ranks_is_refused(tmp_path):
+    out = tmp_path / "out"
+    code = [sys.executable, "-m", "petgran.cli", "run", str(DISCHARGE), *SHORT, "--out", str(out)]
+    process = subprocess.Popen(code, cwd=tmp_path, env=subprocess_env(), stdout=subprocess.PIPE, text=True)
+    while not process.stdout.readline().startswith("step     2"):
+        pass
+    process.kill()
+    process.communicate()
+    result = subprocess.run(["mpiexec", "-n", "2", "--oversubscribe", *code, "--restart"], cwd=tmp_path,
+                            env=mpiexec_env(), capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2
+    assert "written by 1 rank(s), this run has 2: restart it on as many" in result.stderr
+    assert not out.exists()

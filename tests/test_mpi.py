@@ -152,3 +152,38 @@ def test_parallel_slab_poiseuille_in_3d_is_the_serial_one():
               for s in (parallel, serial)]
     assert errors[0] < 1e-2
     assert errors[0] == pytest.approx(errors[1], rel=1e-3)
+
+
+def _by_location(disc, numbering, vec):
+    """The values of a velocity Vec at the owned dofs of every rank, ordered
+    by (component, x, y) of the dof: comparable across numberings."""
+    basis, d = disc.basis, disc.dim
+    component = np.empty(basis.N, dtype=int)
+    for dofs in (basis.nodal_dofs, basis.facet_dofs, basis.interior_dofs):
+        for c in range(d if dofs.size else 0):
+            component[dofs[c]] = c
+    owned = numbering.owned("velocity")
+    rows = np.column_stack([component, np.round(basis.doflocs.T, 9), numbering.local_values(vec, "velocity")])[owned]
+    rows = np.concatenate(numbering.comm.tompi4py().allgather(rows))
+    return rows[np.lexsort(rows[:, d::-1].T)]
+
+
+def test_feet_in_other_ranks_cells_give_the_serial_load():
+    """The characteristics' load (§5.2) on a distributed silo, summed over the
+    ranks, is the serial one: a swirl and a fall carry the feet several cells
+    across the interface and out through the top, the outlet and the walls."""
+    from petgran.fem.characteristics import Characteristics
+    from petgran.problems.creeping import distribute_case
+    case = cases.load(CASES / "silo_discharge.toml", ["mesh.h_max=1.0"])
+    loads = []
+    for comm in (WORLD, PETSc.COMM_SELF):
+        disc, numbering, system = distribute_case(case, comm)
+        scheme = Characteristics(disc.basis, numbering.domain_facets, comm.tompi4py())
+        x, y = disc.basis.doflocs
+        swirl = np.where(np.arange(disc.basis.N) % 2 == 0, -(y - 4.0), x - 4.0) - 2.0 * (np.arange(disc.basis.N) % 2)
+        load = numbering.assemble_vector("velocity", scheme.load(swirl, 0.4))
+        loads.append(_by_location(disc, numbering, load))
+        load.destroy(), system.destroy()
+    parallel, serial = loads
+    np.testing.assert_array_equal(parallel[:, :3], serial[:, :3])
+    assert np.abs(parallel[:, 3] - serial[:, 3]).max() <= 1e-12 * np.abs(serial[:, 3]).max()

@@ -29,6 +29,17 @@ def test_the_box_has_six_named_faces_of_tetrahedra():
     assert np.isclose(volume, 1.0)
 
 
+def test_the_silo_slab_is_the_half_silo_extruded():
+    mesh = build({"kind": "silo_slab", "h": 0.5})
+    assert mesh.dim() == 3 and mesh.t.shape == (4, 3096)
+    assert set(mesh.boundaries) == {"axis", "wall", "top", "outlet", "back", "front"}
+    volume = np.abs(np.linalg.det(np.stack([mesh.p[:, mesh.t[i]] - mesh.p[:, mesh.t[0]] for i in (1, 2, 3)],
+                                           axis=1).transpose(2, 0, 1))).sum() / 6
+    assert np.isclose(volume, 8.0 * 8.0 + 1.0 * 0.5)           # (depth 1: the silo and its outlet's extension)
+    named = np.concatenate(list(mesh.boundaries.values()))
+    assert len(named) == len(set(named)) == len(mesh.boundary_facets())   # each boundary face named once
+
+
 @pytest.mark.parametrize("element, bound", [("P2-P1d", 1e-2), ("P2-P1", 3e-2), ("P1-P1", 6e-2)])
 def test_slab_poiseuille_matches_the_closed_form(element, bound):
     """h = 0.25: P2-P1d 3.2e-3 (L∞, relative), P2-P1 1.3e-2, P1-P1 3.3e-2 (the 2D

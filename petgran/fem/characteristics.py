@@ -26,6 +26,13 @@ the closest-point projection on the boundary facets of the mesh.  The
 boundary velocity is continued constantly along the normal, which is exact
 for a uniform field and keeps the load bounded by max |u^k|.
 
+On a rank's part of a distributed mesh, the feet outside its cells are sent
+to the other ranks, which evaluate u^k at those in their cells; the feet no
+rank holds are outside the domain, and take the velocity at the closest
+point of the domain's boundary facets over all the ranks.  The load is then
+the serial one: the same feet, the same velocities (up to rounding where a
+foot lies on a facet two ranks share).
+
 Velocities: a vector Lagrange basis, ``Basis(mesh, ElementVector(ElementTriP2()),
 intorder=4)``, on an affine simplex mesh; dofs in scikit-fem's interleaved
 numbering.  Point location is written for any dimension; the projection on
@@ -67,9 +74,12 @@ class Characteristics:
 
     The mesh is fixed, so the element maps, the search trees and the
     quadrature points are computed here once; only u changes between calls.
+    On a rank's part of a distributed mesh: ``boundary_facets``, its facets
+    on the domain's boundary (all its boundary facets by default), and
+    ``comm``, the ranks' mpi4py communicator.
     """
 
-    def __init__(self, basis):
+    def __init__(self, basis, boundary_facets=None, comm=None):
         mesh = basis.mesh
         d = mesh.dim()
         if not (isinstance(basis.elem, ElementVector) and isinstance(basis.elem.elem, ElementH1)
@@ -83,6 +93,7 @@ class Characteristics:
                              "for 2D meshes (boundary segments)")
         self.basis = basis
         self.dim = d
+        self.comm = comm if comm is not None and comm.size > 1 else None
         self._scalar = basis.elem.elem
         self._scalar_count = basis.Nbfun // d
         self._points = np.array(basis.global_coordinates())         # x_q: (d, n_el, n_qp)
@@ -109,13 +120,13 @@ class Characteristics:
         self._element_reach = (1 + 1e-9) * self._element_size.max()
 
         # Boundary segments a + s (b − a), s ∈ [0, 1], and their elements.
-        facets = mesh.boundary_facets()
+        facets = mesh.boundary_facets() if boundary_facets is None else np.asarray(boundary_facets, dtype=int)
         ends = mesh.p[:, mesh.facets[:, facets]]                      # (d, 2, n_bf)
         self._facet_start = ends[:, 0].T
         self._facet_span = (ends[:, 1] - ends[:, 0]).T
         self._facet_element = mesh.f2t[0, facets]
         self._facet_tree = cKDTree(ends.mean(axis=1).T)
-        self._facet_half_length = 0.5 * np.linalg.norm(self._facet_span, axis=1).max()
+        self._facet_half_length = 0.5 * np.linalg.norm(self._facet_span, axis=1).max(initial=0.0)
 
     def foot_points(self, u, dt):
         """X_q = x_q − Δt u(x_q) at the quadrature points: shape (d, n_el, n_qp)."""
@@ -139,13 +150,47 @@ class Characteristics:
         u = self._checked_velocity(u)
         points = np.asarray(points, dtype=float).reshape(self.dim, -1)
         element, ref = self.locate(points, start)
-        outside = element < 0
-        if outside.any():
-            closest, facet = self.project(points[:, outside])
-            element[outside] = self._facet_element[facet]
-            # π(X) lies on the facet, hence in its element (barycentric in [0, 1] up to rounding).
-            ref[:, outside] = self._reference(closest.T, element[outside]).T
-        return self._values(u, element, ref)
+        values = np.empty_like(points)
+        inside = element >= 0
+        values[:, inside] = self._values(u, element[inside], ref[:, inside])
+        if self.comm is None:
+            values[:, ~inside] = self._boundary_values(u, points[:, ~inside])[1]
+        else:
+            values[:, ~inside] = self._elsewhere(u, points[:, ~inside])
+        return values
+
+    def _boundary_values(self, u, points):
+        """(gap, u(π(X))): each point's distance to the closest point of this
+        mesh's boundary facets and u there (∞ and 0 without facets)."""
+        if not len(self._facet_start):
+            return np.full(points.shape[1], np.inf), np.zeros_like(points)
+        closest, facet, gap = self.project(points)
+        element = self._facet_element[facet]
+        # π(X) lies on the facet, hence in its element (barycentric in [0, 1] up to rounding).
+        return gap, self._values(u, element, self._reference(closest.T, element).T)
+
+    def _elsewhere(self, u, points):
+        """u at points (d, m) outside this rank's cells: from the rank whose
+        cells hold each, else (outside the domain) at the closest point of the
+        domain's boundary over the ranks (the lowest rank where two are as close)."""
+        comm, rank = self.comm, self.comm.rank
+        values, found = np.zeros_like(points), np.zeros(points.shape[1], dtype=bool)
+        asked = comm.allgather(points)
+        answers = []
+        for r, theirs in enumerate(asked):
+            element, ref = self.locate(theirs) if r != rank and theirs.shape[1] else (np.zeros(0, int), None)
+            held = np.flatnonzero(element >= 0)
+            answers.append((held, self._values(u, element[held], ref[:, held]) if held.size else None))
+        for held, value in comm.alltoall(answers):
+            if held.size:
+                values[:, held], found[held] = value, True
+        missing = np.flatnonzero(~found)
+        asked = comm.allgather(points[:, missing])
+        best = np.full(missing.size, np.inf)
+        for gap, value in comm.alltoall([self._boundary_values(u, theirs) for theirs in asked]):
+            closer = gap < best
+            best[closer], values[:, missing[closer]] = gap[closer], value[:, closer]
+        return values
 
     def locate(self, points, start=None):
         """The element holding each point (d, n) and its reference coordinates.
@@ -208,14 +253,14 @@ class Characteristics:
     def project(self, points):
         """The closest boundary point π(X) of each point (d, n) and its facet.
 
-        Returns ``closest`` (d, n) and the index (n,) into the boundary
-        facets.  The candidates are the nearest facet midpoints; their number
+        Returns ``closest`` (d, n), the index (n,) into the boundary facets
+        and the distance (n,).  The candidates are the nearest facet midpoints; their number
         grows until no other facet can be closer (its midpoint lies farther
         than the best distance plus half the longest facet).
         """
         x = np.asarray(points, dtype=float).reshape(self.dim, -1).T
         n_facets = len(self._facet_start)
-        closest, facet = np.empty_like(x), np.empty(len(x), dtype=int)
+        closest, facet, shortest = np.empty_like(x), np.empty(len(x), dtype=int), np.empty(len(x))
         todo, k = np.arange(len(x)), FIRST_CANDIDATES
         while todo.size:
             k = min(k, n_facets)
@@ -228,10 +273,10 @@ class Characteristics:
             gap = np.linalg.norm(x[todo, None] - nearest, axis=2)
             best = gap.argmin(axis=1)
             rows = np.arange(len(todo))
-            closest[todo], facet[todo] = nearest[rows, best], candidate[rows, best]
+            closest[todo], facet[todo], shortest[todo] = nearest[rows, best], candidate[rows, best], gap[rows, best]
             certain = (distance[:, -1] - self._facet_half_length >= gap[rows, best]) | (k == n_facets)
             todo, k = todo[~certain], 4 * k
-        return closest.T, facet
+        return closest.T, facet, shortest
 
     def _reference(self, x, element):
         """ξ = J^{-1} (x − p_0) of points x (..., d) in elements of the same leading shape."""

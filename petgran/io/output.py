@@ -121,11 +121,10 @@ def _write_summary(staging, summary):
         json.dump(_jsonable({"petgran": __version__, **summary}), handle, indent=2)
 
 
-def write(directory, points, cells, point_data, cell_data, summary, series=()):
+def write(directory, points, cells, point_data, cell_data, summary):
     """The fields (vertex and cell data) on the mesh of ``points`` (n, d) and
-    ``cells`` (n_cells, d + 1), the time series [(t, point data, cell data)]
-    if any (one XDMF file ParaView opens as an animation) and the summary, as
-    a whole, into directory."""
+    ``cells`` (n_cells, d + 1) and the summary, as a whole, into directory
+    (a whole discretisation's: :func:`write_blocks` writes a distributed one)."""
     directory = os.path.abspath(directory)
     staging = _staging(directory)
     try:
@@ -133,78 +132,99 @@ def write(directory, points, cells, point_data, cell_data, summary, series=()):
         meshio.Mesh(points, cells, point_data=point_data,
                     cell_data={name: [values] for name, values in cell_data.items()}
                     ).write(os.path.join(staging, FIELDS[0]))
-        if series:
-            _write_series(staging, points, cells, series)
         _write_summary(staging, summary)
         _swap_in(staging, directory)
     finally:
         discard_staging()
 
 
-def _write_series(staging, points, cells, series):
-    """series.xdmf + series.h5 in staging (meshio's TimeSeriesWriter opens its
-    .h5 in the working directory, hence the chdir)."""
-    here = os.getcwd()
-    os.chdir(staging)
-    try:
-        with meshio.xdmf.TimeSeriesWriter(SERIES[0]) as writer:
-            writer.write_points_cells(points, cells)
-            for t, point_data, cell_data in series:
-                writer.write_data(t, point_data=point_data,
-                                  cell_data={name: [values] for name, values in cell_data.items()})
-    finally:
-        os.chdir(here)
-
-
 _XDMF_TYPES = {1: "Scalar", 2: "Vector", 3: "Tensor"}      # by the rank of a field's values
 
 
-def _data_item(name, shape, dtype):
+def _data_item(name, shape, dtype, h5=FIELDS[1]):
     kind = "Int" if np.issubdtype(dtype, np.integer) else "Float"
     return (f'<DataItem DataType="{kind}" Dimensions="{" ".join(map(str, shape))}" Format="HDF" '
-            f'Precision="8">{FIELDS[1]}:/{name}</DataItem>')
+            f'Precision="8">{h5}:/{name}</DataItem>')
+
+
+def _attributes(shapes, center, h5, prefix=""):
+    return "".join(
+        f'<Attribute Name="{name}" AttributeType="{_XDMF_TYPES[len(shape)]}" Center="{center[name]}">'
+        f'{_data_item(prefix + name, shape, dtype, h5)}</Attribute>'
+        for name, (shape, dtype) in shapes.items() if name not in ("points", "cells"))
+
+
+def _mesh_items(shapes, d, h5):
+    geometry = {2: "XY", 3: "XYZ"}[d]
+    topology = {2: "Triangle", 3: "Tetrahedron"}[d]
+    return (f'<Geometry GeometryType="{geometry}">{_data_item("points", *shapes["points"], h5)}</Geometry>'
+            f'<Topology TopologyType="{topology}" NumberOfElements="{shapes["cells"][0][0]}" '
+            f'NodesPerElement="{d + 1}">{_data_item("cells", *shapes["cells"], h5)}</Topology>')
 
 
 def _xdmf(shapes, d, center):
     """fields.xdmf over fields.h5's datasets (the layout meshio writes and reads)."""
-    geometry = {2: "XY", 3: "XYZ"}[d]
-    topology = {2: "Triangle", 3: "Tetrahedron"}[d]
-    n_cells = shapes["cells"][0][0]
-    attributes = "".join(
-        f'<Attribute Name="{name}" AttributeType="{_XDMF_TYPES[len(shape)]}" Center="{center[name]}">'
-        f'{_data_item(name, shape, dtype)}</Attribute>'
-        for name, (shape, dtype) in shapes.items() if name not in ("points", "cells"))
     return ('<Xdmf Version="3.0"><Domain><Grid Name="Grid">'
-            f'<Geometry GeometryType="{geometry}">{_data_item("points", *shapes["points"])}</Geometry>'
-            f'<Topology TopologyType="{topology}" NumberOfElements="{n_cells}" NodesPerElement="{d + 1}">'
-            f'{_data_item("cells", *shapes["cells"])}</Topology>{attributes}</Grid></Domain></Xdmf>')
+            f'{_mesh_items(shapes, d, FIELDS[1])}{_attributes(shapes, center, FIELDS[1])}</Grid></Domain></Xdmf>')
 
 
-def write_blocks(directory, comm, blocks, center, summary):
+def _series_xdmf(shapes, d, steps):
+    """series.xdmf over series.h5: the mesh once, then a grid per time
+    [(t, shapes, center)] (the layout of meshio's TimeSeriesWriter, which
+    its TimeSeriesReader and ParaView read as an animation)."""
+    include = ('<xi:include xpointer="xpointer(//Grid[@Name=&quot;mesh&quot;]/*[self::Topology or '
+               'self::Geometry])" />')
+    grids = "".join(f'<Grid>{include}<Time Value="{t!r}" />{_attributes(fields, center, SERIES[1], f"{k}/")}</Grid>'
+                    for k, (t, fields, center) in enumerate(steps))
+    return ('<Xdmf xmlns:xi="http://www.w3.org/2003/XInclude" Version="3.0"><Domain>'
+            f'<Grid Name="TimeSeries" GridType="Collection" CollectionType="Temporal">{grids}</Grid>'
+            f'<Grid Name="mesh" GridType="Uniform">{_mesh_items(shapes, d, SERIES[1])}</Grid></Domain></Xdmf>')
+
+
+def _shapes(blocks):
+    return {name: (shape, np.int64 if name == "cells" else np.float64) for name, (_, _, shape) in blocks.items()}
+
+
+def _write_h5(path, comm, groups):
+    """Every rank its block of each dataset of ``groups`` [(prefix, blocks)] into path."""
+    import h5py
+    with h5py.File(path, "w", **({"driver": "mpio", "comm": comm} if comm.size > 1 else {})) as h5:
+        for prefix, blocks in groups:
+            for name, (start, values, shape) in blocks.items():    # collective: every rank, same order
+                dataset = h5.create_dataset(prefix + name, shape=shape,
+                                            dtype=np.int64 if name == "cells" else np.float64)
+                if len(values):
+                    dataset[start:start + len(values)] = values
+
+
+def write_blocks(directory, comm, blocks, center, summary, series=()):
     """The output contract written by every rank of ``comm`` (mpi4py) at
     once: ``blocks`` {name: (start, values, global shape)} holds this rank's
     contiguous block of each dataset of the whole mesh — "points" (n, d),
     "cells" (n_cells, d + 1) and the fields, ``center`` {field: "Node" |
     "Cell"} — written in parallel into fields.h5 (h5py's MPI build); rank 0
-    writes fields.xdmf and the summary.  As :func:`write`: whole or not at all."""
+    writes fields.xdmf and the summary.  ``series`` [(t, field blocks,
+    center)]: an inertial run's time series, series.xdmf + series.h5 on the
+    same mesh.  As :func:`write`: whole or not at all."""
     import h5py
     if comm.size > 1 and not h5py.get_config().mpi:
         raise InputError("writing from several ranks needs h5py's MPI build (Debian: python3-h5py-mpi)")
     directory = os.path.abspath(directory)
     staging = comm.bcast(_staging(directory) if comm.rank == 0 else None)
+    mesh = {name: blocks[name] for name in ("points", "cells")}
     try:
-        with h5py.File(os.path.join(staging, FIELDS[1]), "w",
-                       **({"driver": "mpio", "comm": comm} if comm.size > 1 else {})) as h5:
-            for name, (start, values, shape) in blocks.items():    # collective: every rank, same order
-                dataset = h5.create_dataset(name, shape=shape, dtype=np.int64 if name == "cells" else np.float64)
-                if len(values):
-                    dataset[start:start + len(values)] = values
+        _write_h5(os.path.join(staging, FIELDS[1]), comm, [("", blocks)])
+        if series:
+            _write_h5(os.path.join(staging, SERIES[1]), comm,
+                      [("", mesh)] + [(f"{k}/", fields) for k, (_, fields, _) in enumerate(series)])
         comm.barrier()
         if comm.rank == 0:
-            shapes = {name: (shape, np.int64 if name == "cells" else np.float64)
-                      for name, (_, _, shape) in blocks.items()}
+            d = blocks["points"][2][1]
             with open(os.path.join(staging, FIELDS[0]), "w") as handle:
-                handle.write(_xdmf(shapes, blocks["points"][2][1], center))
+                handle.write(_xdmf(_shapes(blocks), d, center))
+            if series:
+                with open(os.path.join(staging, SERIES[0]), "w") as handle:
+                    handle.write(_series_xdmf(_shapes(mesh), d, [(t, _shapes(fields), c) for t, fields, c in series]))
             _write_summary(staging, summary)
             _swap_in(staging, directory)
     finally:

@@ -73,6 +73,7 @@ class Numbering:
     vertex_ranges: np.ndarray
     vertex_ids: np.ndarray       # the global mesh's index of each local vertex
     cell_ids: np.ndarray         # the global mesh's index of each local cell (all owned)
+    domain_facets: np.ndarray    # local facets on the global mesh's boundary
     global_vertices: int
     global_cells: int
 
@@ -103,7 +104,8 @@ class Numbering:
                    velocity_owned=owned, velocity_ranges=velocity_ranges, points=points,
                    points_owned=points_owned, point_ranges=point_ranges, vertices=vertices,
                    vertices_owned=vertices_owned, vertex_ranges=_ranges(vertices_owned.sum(), comm),
-                   vertex_ids=dmesh.vertex_ids, cell_ids=dmesh.cell_ids, global_vertices=dmesh.global_vertices,
+                   vertex_ids=dmesh.vertex_ids, cell_ids=dmesh.cell_ids, domain_facets=dmesh.domain_facets,
+                   global_vertices=dmesh.global_vertices,
                    global_cells=dmesh.global_cells)
 
     # -- index maps of the kinds of entries ------------------------------------------

@@ -8,8 +8,9 @@ cell, with its closure and labels, to the rank that owns it.  Each rank then
 builds a scikit-fem mesh of its cells, numbered in the order of the global
 mesh (vertices and cells sorted by their global index, so that an edge shared
 by two ranks has the same orientation on both: the dofs of P3 and P4 edges
-match), with its part of each named boundary.  On one rank that mesh is the
-global mesh itself, numbered as it was.
+match), with its part of each named boundary and of the domain's boundary (its
+facets on the global mesh's boundary, not those it shares with another
+rank).  On one rank that mesh is the global mesh itself, numbered as it was.
 """
 from dataclasses import dataclass
 
@@ -19,6 +20,7 @@ from petsc4py import PETSc
 from ..errors import InputError
 
 _LABEL = "petgran boundary "          # + name: the faces of a named boundary
+_DOMAIN = "petgran domain boundary"   # the faces of the global mesh's boundary
 
 
 @dataclass
@@ -31,6 +33,7 @@ class DistributedMesh:
     cell_points: np.ndarray    # DM point of each local cell
     vertex_ids: np.ndarray     # the global mesh's index of each local vertex
     cell_ids: np.ndarray       # the global mesh's index of each local cell
+    domain_facets: np.ndarray  # local facets on the global mesh's boundary
     global_vertices: int
     global_cells: int
 
@@ -151,6 +154,8 @@ def distribute(mesh, comm=None):
         dm.createLabel(_LABEL + name)
     if rank == 0:
         _label_boundaries(dm, mesh, names, cache)
+    dm.createLabel(_DOMAIN)
+    dm.markBoundaryFaces(_DOMAIN, 1)               # (before the distribution: the interfaces are not marked)
     sf, n_roots = None, dm.getChart()[1]
     if comm.getSize() > 1:
         partitioner = dm.getPartitioner()
@@ -170,13 +175,17 @@ def distribute(mesh, comm=None):
     t = local_vertex[_vertex_table(dm, d, cache)[cell_points - c0] - v0].T
     xyz = dm.getCoordinatesLocal().array.reshape(-1, d)       # the vertices in DM order
     local = mesh_type(np.ascontiguousarray(xyz[vertex_points - v0].T), np.ascontiguousarray(t))
-    boundaries = {}
-    facet_points = _points_of(dm, vertex_points, local.facets, cache) if names else None
-    for name in names:
-        label = dm.getLabel(_LABEL + name)
-        faces = label.getStratumIS(1).getIndices() if label.getStratumSize(1) else []   # (an empty stratum has no IS)
-        boundaries[name] = np.flatnonzero(np.isin(facet_points, faces))
+    facet_points = _points_of(dm, vertex_points, local.facets, cache)
+    boundaries = {name: _labelled(dm, _LABEL + name, facet_points) for name in names}
     local = local.with_boundaries(boundaries) if boundaries else local
     return DistributedMesh(comm=comm, dm=dm, tables=cache, mesh=local, vertex_points=vertex_points,
                            cell_points=cell_points, vertex_ids=ids[vertex_points] - n_cells, cell_ids=ids[cell_points],
-                           global_vertices=n_vertices, global_cells=n_cells)
+                           domain_facets=_labelled(dm, _DOMAIN, facet_points), global_vertices=n_vertices,
+                           global_cells=n_cells)
+
+
+def _labelled(dm, name, facet_points):
+    """The local facets (indices into ``facet_points``, their DM points) in the label ``name``."""
+    label = dm.getLabel(name)
+    faces = label.getStratumIS(1).getIndices() if label.getStratumSize(1) else []   # (an empty stratum has no IS)
+    return np.flatnonzero(np.isin(facet_points, faces))

@@ -6,11 +6,11 @@ import math
 
 from ..errors import InputError
 from .cylinder import cylinder_channel
-from .generators import box, rectangle, silo
+from .generators import box, rectangle, silo, silo_slab
 from .gmsh_file import gmsh_file
 from .graded_silo import graded_silo
 
-GENERATORS = {"rectangle": rectangle, "box": box, "silo": silo, "graded_silo": graded_silo,
+GENERATORS = {"rectangle": rectangle, "box": box, "silo": silo, "silo_slab": silo_slab, "graded_silo": graded_silo,
               "cylinder_channel": cylinder_channel, "gmsh": gmsh_file}
 
 

@@ -110,6 +110,32 @@ def silo(width: float = 8.0, height: float = 8.0, outlet: float = 2.0, extension
     })
 
 
+def silo_slab(width: float = 8.0, height: float = 8.0, outlet: float = 2.0, extension: float = 0.5,
+              depth: float = 1.0, h: float = 0.25):
+    """Tetrahedra of the half-silo of :func:`silo` extruded along z over
+    [0, depth] (six per cube of the structured grid): the 3D creeping silo.
+    Boundaries as the silo's (``axis``, ``wall``, ``top``, ``outlet``) plus
+    the planes ``back`` (z = 0) and ``front`` (z = depth)."""
+    if not (width > outlet / 2 > 0 and height > 0 and extension > 0 and depth > 0):
+        raise InputError("silo_slab needs width > outlet/2 > 0, height > 0, extension > 0 and depth > 0")
+    if h <= 0:
+        raise InputError(f"mesh size h must be positive, got {h}")
+    x, y = _silo_grid(width, height, outlet, extension, h)
+    block = MeshTet.init_tensor(x, y, np.linspace(0.0, depth, _divisions(depth, h) + 1))
+    centroids = block.p[:, block.t].mean(axis=1)
+    mesh = block.remove_elements(np.nonzero((centroids[1] < 0) & (centroids[0] > outlet / 2))[0])
+    tol = 1e-9 * max(width, height, depth)
+    half = outlet / 2
+    return mesh.with_boundaries({
+        "axis": lambda p: np.abs(p[0]) < tol,
+        "wall": lambda p: ((np.abs(p[1]) < tol) & (p[0] > half)) | (np.abs(p[0] - width) < tol),
+        "top": lambda p: np.abs(p[1] - height) < tol,
+        "outlet": lambda p: (np.abs(p[1] + extension) < tol) | ((np.abs(p[0] - half) < tol) & (p[1] < 0)),
+        "back": lambda p: np.abs(p[2]) < tol,
+        "front": lambda p: np.abs(p[2] - depth) < tol,
+    })
+
+
 def box(x: tuple = (-1.0, 0.0), y: tuple = (-1.0, 1.0), z: tuple = (0.0, 0.5), h: float = 0.25):
     """Tetrahedra of [x0, x1] x [y0, y1] x [z0, z1] with boundaries ``left``,
     ``right`` (x), ``bottom``, ``top`` (y), ``back``, ``front`` (z)."""

@@ -72,10 +72,11 @@ def build_mesh(case):
     return mesh
 
 
-def _discretise(mesh, case):
+def _discretise(mesh, case, inverse_dt=0.0):
     rheo = case["rheology"]
     return assembly.discretise(mesh, case["discretisation"]["element"], re=rheo["re"], bulk=rheo["bulk"],
-                               gravity=case["forcing"]["gravity"], boundaries=boundary_data(case))
+                               gravity=case["forcing"]["gravity"], boundaries=boundary_data(case),
+                               inverse_dt=inverse_dt)
 
 
 def discretise_case(case):
@@ -89,12 +90,15 @@ def discretise_case(case):
 class DistributedSystem:
     """The system (A, H, l, k) of (35) as PETSc objects, summed over the
     ranks' discretisations, the Dirichlet values eliminated as
-    :func:`.dirichlet.eliminate_dirichlet` does; the weights of the owned points."""
+    :func:`.dirichlet.eliminate_dirichlet` does; the weights of the owned
+    points; this rank's Dirichlet dofs, values and which it owns (a new
+    load's lift, :func:`.dirichlet.lifted`)."""
     A: PETSc.Mat
     H: PETSc.Mat
     l: PETSc.Vec
     k: PETSc.Vec
     weights: np.ndarray
+    dirichlet: tuple
 
     def destroy(self):
         for obj in (self.A, self.H, self.l, self.k):
@@ -122,11 +126,12 @@ def _dirichlet(numbering, disc):
     return dofs, local_values[dofs], numbering.owned("velocity")[dofs]
 
 
-def distribute_case(case, comm=None, timings=None):
+def distribute_case(case, comm=None, timings=None, inverse_dt=0.0):
     """This rank's discretisation of its cells (the mesh built on rank 0 and
     distributed, :mod:`..linalg.partition`), its global numbering and the
     distributed system with the Dirichlet values eliminated; ``timings``
-    (a dict) receives the seconds of each stage."""
+    (a dict) receives the seconds of each stage; ``inverse_dt``: a time
+    step's mass term in A (:func:`.assembly.discretise`)."""
     comm = comm or PETSc.COMM_WORLD
     mpi = comm.tompi4py()
     timings = {} if timings is None else timings
@@ -151,19 +156,20 @@ def distribute_case(case, comm=None, timings=None):
     del mesh                                         # no rank holds the whole mesh from here on
     stage("distribution")
     try:
-        disc = _discretise(dmesh.mesh, case)
+        disc = _discretise(dmesh.mesh, case, inverse_dt)
         stage("cells")
         numbering = Numbering.build(dmesh, disc)
     finally:
         dmesh.destroy()
-    A, H, l, k = dirichlet.eliminate(disc.A, disc.H, disc.l, *_dirichlet(numbering, disc))
+    fixed = _dirichlet(numbering, disc)
+    A, H, l, k = dirichlet.eliminate(disc.A, disc.H, disc.l, *fixed)
     A, H = numbering.matrix(A, "velocity", "velocity"), numbering.matrix(H, "stress", "velocity")
     l, k = numbering.assemble_vector("velocity", l), numbering.assemble_vector("stress", k)
     weights = numbering.assemble_vector("points", disc.point_weights)   # (a vertex's: over its ranks)
     owned_weights = weights.array.copy()
     weights.destroy()
     stage("system")
-    return disc, numbering, DistributedSystem(A, H, l, k, owned_weights)
+    return disc, numbering, DistributedSystem(A, H, l, k, owned_weights, fixed)
 
 
 def _labelled(rows, columns):
@@ -193,7 +199,7 @@ class CreepingProblem:
             if self.comm.getSize() > 1:
                 raise InputError("the interior-point baseline (Clarabel) runs on one rank only")
             if numbering is not None:
-                self.system = _replicated(system, numbering)
+                self.system, self.velocity_order = _replicated(system, numbering), numbering.indices("velocity")
             self.law = Law(rheology["mu"], rheology["bi"], disc.point_weights, scale, PETSc.COMM_SELF)
             self.test = StoppingTest(self.law.fb_defined)
             self.rheology = rheology
@@ -298,6 +304,8 @@ class CreepingProblem:
 
     def _interior_point(self, l, k):
         A, H, _, _ = self.system
+        if isinstance(l, PETSc.Vec):           # (one rank: the PETSc numbering's vector in scikit-fem's order)
+            l = l.array[self.velocity_order]
         start = time.perf_counter()
         rheo = self.rheology
         stats, u, lam, gamma = solve_primal(A, H, l, k, self.law, rheo["mu"], rheo["bi"], self.test)

@@ -6,7 +6,9 @@ l(v) += (1/Δt)∫(u^k∘X^k)·v, X^k(x) = x − Δt u^k(x) (§5.2,
 Delassus operator are set up once (:class:`.creeping.CreepingProblem`,
 with a second factorisation of A + Hᵀ(Ξ/σ)H for ADMM's λ-step); a step
 changes the load (and, with μ(I), the law) and starts from the previous
-step's λ.  μ(I) (§6.2.2, :mod:`..rheology.mu_of_i`) is evaluated explicitly
+step's λ.  The mesh is distributed as a creeping run's
+(:func:`.creeping.distribute_case`): each rank integrates the load over its
+cells, the feet that leave them evaluated by the ranks holding them.  μ(I) (§6.2.2, :mod:`..rheology.mu_of_i`) is evaluated explicitly
 at the constraint points from the previous step's γ and λ.
 
 The discharge rate is the flux out through the ``outlet`` boundary,
@@ -17,13 +19,14 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from petsc4py import PETSc
 
-from .. import meshes, options
-from ..fem import assembly, dirichlet, postprocess
+from .. import options
+from ..fem import dirichlet, postprocess
 from ..errors import InputError
 from ..fem.characteristics import Characteristics
 from ..rheology.mu_of_i import MuOfI
-from .creeping import CreepingProblem, boundary_data
+from .creeping import CreepingProblem, distribute_case
 
 # A step starts from the previous step's λ: the secant prediction of the Cadoux loop
 # blew up there (silo D = 1, step 34: FB 2e-2 to 3e6 in ten iterations); the folded
@@ -39,8 +42,8 @@ STEP_COLUMNS = ("step", "time", "discharge", "delassus_products", "fixed_point_i
 class State:
     step: int
     time: float
-    velocity: np.ndarray     # dof vector, scikit-fem numbering
-    stress: np.ndarray       # (n_Q, s) λ
+    velocity: np.ndarray     # dof vector of this rank's discretisation (scikit-fem numbering)
+    stress: np.ndarray       # (n_Q, s) λ at its constraint points
     strain: np.ndarray       # (n_Q, s) γ
 
 
@@ -48,29 +51,29 @@ class InertialProblem:
     """The time stepper of a case with a ``[time]`` table: set up once, :meth:`step` many times."""
 
     def __init__(self, case, comm=None):
+        self.comm = comm or PETSc.COMM_WORLD
         self.dt = case["time"]["dt"]
         self.mu_i = MuOfI(**case["mu_i"]) if "mu_i" in case else None
         rheology = dict(case["rheology"])
         if self.mu_i:
             rheology["mu"] = self.mu_i.mu_s     # the law's kind at set-up; μ(I) from the first step
+        if len(case["forcing"]["gravity"]) != 2:
+            raise InputError("inertial runs ([time]) are 2D: the characteristics project feet on boundary segments "
+                             "(fem/characteristics.py), this case is 3D")
         start = time.perf_counter()
-        mesh = meshes.build(case["mesh"])
-        if mesh.dim() != 2:
-            raise InputError(f"inertial runs ([time]) are 2D: the characteristics project feet on boundary segments "
-                             f"(fem/characteristics.py), this mesh is {mesh.dim()}D")
-        self.disc = assembly.discretise(mesh, case["discretisation"]["element"],
-                                        re=rheology["re"], bulk=rheology["bulk"],
-                                        gravity=case["forcing"]["gravity"], boundaries=boundary_data(case),
-                                        inverse_dt=1.0 / self.dt)
-        system = dirichlet.eliminate_dirichlet(self.disc)
-        self.characteristics = Characteristics(self.disc.basis)
-        boundaries = self.disc.mesh.boundaries or {}
-        self.outlet = postprocess.flux_functional(self.disc, "outlet") if "outlet" in boundaries else None
+        self.disc, self.numbering, self.system = distribute_case(case, self.comm, inverse_dt=1.0 / self.dt)
+        disc, numbering = self.disc, self.numbering
+        self.characteristics = Characteristics(disc.basis, numbering.domain_facets, self.comm.tompi4py())
+        summed = numbering.assemble_vector("points", disc.point_weights)
+        self.weights = numbering.local_values(summed, "points")     # (a vertex's: over its ranks)
+        summed.destroy()
+        boundaries = disc.mesh.boundaries or {}
+        self.outlet = postprocess.flux_functional(disc, "outlet") if "outlet" in boundaries else None
         self.mirror = 2.0 if "axis" in boundaries else 1.0
         self.assembly_seconds = time.perf_counter() - start
         with options.inserted(STEP_DEFAULTS):
-            self.problem = CreepingProblem(self.disc, system, rheology, comm, scale=self._stress_scale(rheology),
-                                           stiffened=True)
+            self.problem = CreepingProblem(disc, self.system, rheology, self.comm,
+                                           scale=self._stress_scale(rheology), stiffened=True, numbering=numbering)
 
     def _stress_scale(self, rheology):
         """η_q = 2/Re + |e_q|/Δt, the viscous and inertial stress of a unit
@@ -83,7 +86,7 @@ class InertialProblem:
         if disc.point_elements is not None:
             cell = disc.basis.dx.sum(axis=1)[disc.point_elements]        # the cells' areas
         else:
-            cell = disc.point_weights
+            cell = self.weights
         return 2.0 / rheology["re"] + cell / self.dt
 
     def initial_state(self):
@@ -93,20 +96,29 @@ class InertialProblem:
         return State(0, 0.0, np.zeros(self.disc.basis.N), np.zeros((n_q, s)), np.zeros((n_q, s)))
 
     def discharge(self, velocity):
-        """Q̃ = mirror · ∫_outlet u·n ds (NaN without an outlet)."""
-        return self.mirror * float(self.outlet @ velocity) if self.outlet is not None else float("nan")
+        """Q̃ = mirror · ∫_outlet u·n ds over the ranks (NaN without an outlet)."""
+        if self.outlet is None:
+            return float("nan")
+        return self.mirror * self.numbering.reduce(float(self.outlet @ velocity), "sum")
 
     def step(self, state):
         """One step from ``state``: the next state and the solve's statistics
         (ConvergenceError if the step's solve does not converge)."""
-        load = dirichlet.lifted_load(self.disc, self.disc.l + self.characteristics.load(state.velocity, self.dt))
+        disc = self.disc
+        own = dirichlet.lifted(disc.A, disc.l + self.characteristics.load(state.velocity, self.dt),
+                               *self.system.dirichlet)
+        load = self.numbering.assemble_vector("velocity", own)        # summed over the ranks' cells
         if self.mu_i:
-            self.problem.set_friction(self.mu_i.at_points(state.strain, state.stress, self.disc.point_weights))
-        velocity, stress, strain, stats = self.problem.solve(l=load, lam0=state.stress)
+            self.problem.set_friction(self.mu_i.at_points(state.strain, state.stress, self.weights))
+        try:
+            velocity, stress, strain, stats = self.problem.solve(l=load, lam0=state.stress)
+        finally:
+            load.destroy()
         return State(state.step + 1, (state.step + 1) * self.dt, velocity, stress, strain), stats
 
     def destroy(self):
         self.problem.destroy()
+        self.system.destroy()
 
 
 def window_means(times, rates, window):
