@@ -24,6 +24,7 @@ def run_case(case, out):
     returns the summary.  A solve that does not converge leaves ``out``
     with its summary alone (``converged: false``) and raises."""
     rank = PETSc.COMM_WORLD.getRank()
+    output.check_writer(PETSc.COMM_WORLD.tompi4py())
     try:
         rate_viscosity = case.get("viscosity", {}).get("law") == "strain_rate"
         solution = solve_rate_viscosity(case) if rate_viscosity else solve_creeping(case)
@@ -32,8 +33,8 @@ def run_case(case, out):
             output.write_failure(out, _summary(case, solver={"converged": False, "error": str(err)}))
         raise
     disc, numbering = solution.disc, solution.numbering
-    reduce = reference.whole if numbering is None else numbering.reduce
-    summary = _summary(case, mesh=_mesh_sizes(disc, numbering), solver=solution.statistics, timings=solution.timings)
+    reduce = numbering.reduce
+    summary = _summary(case, mesh=_mesh_sizes(numbering), solver=solution.statistics, timings=solution.timings)
     if "reference" in case:
         summary["errors"] = reference.errors(case["reference"]["kind"], disc.basis, solution.velocity, case, reduce)
     if "report" in case:
@@ -42,20 +43,13 @@ def run_case(case, out):
     cell_data.update(solution.cell_fields)
     summary["memory"] = {"peak_mb_per_rank": PETSc.COMM_WORLD.tompi4py().allgather(
         resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)}   # (Linux: kB)
-    if numbering is None:
-        if rank == 0:
-            output.write(out, disc.mesh.p.T, disc.mesh.t.T, point_data, cell_data, summary)
-        return summary
     fields, center = _blocks(numbering, point_data, cell_data)
     output.write_blocks(out, numbering.comm.tompi4py(), {**_mesh_blocks(numbering, disc), **fields}, center, summary)
     return summary
 
 
-def _mesh_sizes(disc, numbering):
-    """The whole mesh's sizes (of ``disc`` itself without a numbering)."""
-    if numbering is None:
-        return {"vertices": disc.mesh.p.shape[1], "cells": disc.mesh.t.shape[1], "velocity_dofs": disc.basis.N,
-                "constraint_points": disc.n_points}
+def _mesh_sizes(numbering):
+    """The whole mesh's sizes."""
     return {"vertices": numbering.global_vertices, "cells": numbering.global_cells,
             "velocity_dofs": numbering.sizes("velocity")[1], "constraint_points": numbering.sizes("points")[1]}
 
@@ -81,9 +75,6 @@ def _boundary_reaction(solution, name, reduce):
     the ranks' cells, each dof counted by its owner, the boundary's dofs
     marked by any rank holding one of its facets."""
     disc, numbering = solution.disc, solution.numbering
-    if numbering is None:
-        return postprocess.boundary_reaction(disc, solution.velocity, solution.stress, name)
-
     def summed(values):            # over the ranks, read back at this rank's dofs
         return numbering.local_values(numbering.assemble_vector("velocity", values), "velocity")
     residual = summed(postprocess.momentum_residual(disc, solution.velocity, solution.stress))
@@ -98,7 +89,7 @@ def _report(case, solution, reduce):
     disc, u, lam, numbering = solution.disc, solution.velocity, solution.stress, solution.numbering
     report = case["report"]
     rheo = case["rheology"]
-    vertex_sum = numbering.vertex_sum if numbering is not None else None
+    vertex_sum = numbering.vertex_sum
     forces = {name: {"from_stress": [reduce(float(f), "sum") for f in postprocess.boundary_force(
                          disc, u, lam, name, 1.0 / rheo["re"], rheo["bulk"], vertex_sum)],
                      "from_balance": _boundary_reaction(solution, name, reduce).tolist()}
@@ -143,6 +134,7 @@ def run_transient(case, out, quiet=False, restart=False):
     returns the summary."""
     comm = PETSc.COMM_WORLD.tompi4py()
     rank = comm.rank
+    output.check_writer(comm)
     control = case["time"]
     work = checkpoint.work_directory(out)
     refused = None
@@ -194,7 +186,7 @@ def run_transient(case, out, quiet=False, restart=False):
         raise
     finally:
         inertial.destroy()
-    summary = _summary(case, mesh=_mesh_sizes(disc, numbering),
+    summary = _summary(case, mesh=_mesh_sizes(numbering),
                        solver={"converged": True, "stopping_test": inertial.problem.test.describe(),
                                "ranks": comm.size},
                        time={"ended": ended, "steps": state.step, "time": state.time,

@@ -177,7 +177,7 @@ def main(argv=None):
     from petgran import errors
 from petgran.fem import reference
 from petgran.io import output
-from petgran.linalg import layout as algebra
+from petsc4py import PETSc
 from petgran.problems import creeping
 
     levels = CELLS_ACROSS[:QUICK_LEVELS] if args.quick else CELLS_ACROSS
@@ -235,7 +235,7 @@ from petgran.problems import creeping
         "",
         f"- command: `{command}`",
         f"- machine: {machine['cpu']}, {machine['cores']} cores ({machine['node']})",
-        f"- PETSc {algebra.petsc_version()}, options: `{' '.join(petsc_args) or '(defaults)'}`",
+        f"- PETSc {'.'.join(map(str, PETSc.Sys.getVersion()))}, options: `{' '.join(petsc_args) or '(defaults)'}`",
         f"- total wall time of the study: {total:.0f} s",
         "",
     ])

@@ -71,16 +71,17 @@ def solve(case, settings):
 def linear_solve_time(case):
     """One solve A u = l with the default velocity KSP, set-up included;
     returns (seconds, discretisation)."""
-    from petgran.linalg.layout import Layout
     from petgran.linalg.delassus import velocity_solver
-    disc, (A, H, l, k) = creeping.discretise_case(case)
-    layout = Layout.build(disc.basis.doflocs[:, ::disc.dim].T, disc.point_coords, disc.stress_size)
-    A_p, l_p = layout.matrix(A, "velocity", "velocity"), layout.vector(l, "velocity")
-    u = l_p.duplicate()
+    disc, _, system = creeping.distribute_case(case)
+    u = system.l.duplicate()
     start = time.perf_counter()
-    ksp = velocity_solver(A_p)
-    ksp.solve(l_p, u)
-    return time.perf_counter() - start, disc
+    ksp = velocity_solver(system.A)
+    ksp.solve(system.l, u)
+    seconds = time.perf_counter() - start
+    for obj in (ksp, u):
+        obj.destroy()
+    system.destroy()
+    return seconds, disc
 
 
 def main():

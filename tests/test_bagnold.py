@@ -11,7 +11,7 @@ from conftest import CASES
 from petgran.errors import ConvergenceError, InputError
 from petgran.fem import reference
 from petgran.io import case as case_io
-from petgran.problems.creeping import discretise_case, solve_creeping
+from petgran.problems.creeping import build_mesh, discretise_on, solve_creeping
 from petgran.problems.viscosity import solve_rate_viscosity
 
 BAGNOLD = CASES / "bagnold.toml"
@@ -71,10 +71,10 @@ def test_traction_from_the_reference_is_assembled():
     against the constant-traction boundaries, with v ≡ e_x and v ≡ e_y the
     total forces ∫ σ_ext n over the left and right sides."""
     case = bagnold(1.1)
-    disc, _ = discretise_case(case)
+    disc = discretise_on(build_mesh(case), case)
     free = case_io.load(BAGNOLD, ["mesh.h=0.125", "boundary.left.traction=[0.0, 0.0]",
                                   "boundary.right.traction=[0.0, 0.0]", f"forcing.gravity={case['forcing']['gravity']}"])
-    disc_free, _ = discretise_case(free)
+    disc_free = discretise_on(build_mesh(free), free)
     surface = disc.l - disc_free.l
     gx, gy = case["forcing"]["gravity"]
     # left (n = -e_x): -∫(σ_xx, σ_xy) dy = -(g_y, g_x)/2; right: the opposite; per side
@@ -150,7 +150,7 @@ def test_plain_update_is_a_two_cycle(case_tolerance):
 def test_bad_input_one_clear_line(override, words):
     if words is None:                               # bi > 0 passes the case, the reference refuses it
         with pytest.raises(InputError, match="rheology.bi must be 0"):
-            discretise_case(bagnold(1.1, override))
+            solve_creeping(bagnold(1.1, override))
         return
     with pytest.raises(InputError) as err:
         bagnold(1.1, override)

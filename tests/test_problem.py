@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from petgran.io import case as cases
-from petgran.problems.creeping import CreepingProblem, discretise_case
+from petgran.problems.creeping import CreepingProblem, distribute_case
 
 from conftest import SILO
 
@@ -13,17 +13,21 @@ from conftest import SILO
 @pytest.fixture(scope="module")
 def silo_problem():
     case = cases.load(SILO, ["mesh.vertices=300"])
-    disc, system = discretise_case(case)
-    problem = CreepingProblem(disc, system, case["rheology"])
+    disc, numbering, system = distribute_case(case)
+    problem = CreepingProblem(disc, system, case["rheology"], numbering=numbering)
     yield problem, system
     problem.destroy()
+    system.destroy()
 
 
 def test_one_set_up_solves_many_loads(silo_problem):
-    problem, (A, H, l, k) = silo_problem
-    assert not k.any()                             # no Dirichlet lift: the load alone scales
+    problem, system = silo_problem
+    assert not system.k.array.any()                # no Dirichlet lift: the load alone scales
     u1, _, _, first = problem.solve()
-    u2, _, _, second = problem.solve(l=2 * l)
+    doubled = system.l.copy()
+    doubled.scale(2.0)
+    u2, _, _, second = problem.solve(l=doubled)
+    doubled.destroy()
     assert first["converged"] and second["converged"]
     assert first["delassus_products"] > 0 and second["delassus_products"] > 0
     scale = np.abs(u1).max()

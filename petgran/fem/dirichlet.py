@@ -14,6 +14,18 @@ def eliminate(A, H, l, dofs, values, owned=None):
     sum over ranks puts the identity and the value (the rank owning the
     row); all by default.
     """
+    keep = np.ones(A.shape[0])
+    keep[dofs] = 0.0
+    columns = H.tocsr(copy=True)
+    columns.data *= keep[columns.indices]
+    columns.eliminate_zeros()
+    return eliminated_matrix(A, dofs, owned), columns, lifted(A, l, dofs, values, owned), \
+        H @ _lift(A.shape[0], dofs, values)
+
+
+def eliminated_matrix(A, dofs, owned=None):
+    """A with its Dirichlet rows and columns replaced by the identity (where
+    ``owned``, as :func:`eliminate`)."""
     n = A.shape[0]
     owned = np.ones(len(dofs), dtype=bool) if owned is None else owned
     keep = np.ones(n)
@@ -23,11 +35,7 @@ def eliminate(A, H, l, dofs, values, owned=None):
     eliminated = A.tocsr(copy=True)
     eliminated.data *= keep[eliminated.indices] * np.repeat(keep, np.diff(eliminated.indptr))
     eliminated.eliminate_zeros()
-    eliminated = (eliminated + sp.diags(unit)).tocsr()
-    columns = H.tocsr(copy=True)
-    columns.data *= keep[columns.indices]
-    columns.eliminate_zeros()
-    return eliminated, columns, lifted(A, l, dofs, values, owned), H @ _lift(n, dofs, values)
+    return (eliminated + sp.diags(unit)).tocsr()
 
 
 def lifted(A, load, dofs, values, owned=None):

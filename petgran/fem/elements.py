@@ -16,7 +16,6 @@ from ..errors import InputError
 LAGRANGE = {2: {1: ElementTriP1, 2: ElementTriP2, 3: ElementTriP3, 4: ElementTriP4},
             3: {1: ElementTetP1, 2: ElementTetP2}}
 REFERENCE_CELL = {2: RefTri, 3: RefTet}
-CELL_TYPE = {2: "triangle", 3: "tetra"}               # meshio's name of the cell
 VELOCITY_COMPONENTS = ("ux", "uy", "uz")  # Dirichlet keys of a [boundary.NAME] table
 
 
@@ -72,11 +71,6 @@ def lagrange(d, order):
 def reference_cell(d):
     _supported(d)
     return REFERENCE_CELL[d]
-
-
-def cell_type(d):
-    _supported(d)
-    return CELL_TYPE[d]
 
 
 def velocity_components(d):

@@ -16,12 +16,10 @@ import shutil
 import socket
 import tempfile
 
-import meshio
 import numpy as np
 
 from .. import __version__
 from ..errors import InputError
-from ..fem.elements import cell_type
 
 FIELDS = ("fields.xdmf", "fields.h5")
 SERIES = ("series.xdmf", "series.h5")       # an inertial run's time series
@@ -121,23 +119,6 @@ def _write_summary(staging, summary):
         json.dump(_jsonable({"petgran": __version__, **summary}), handle, indent=2)
 
 
-def write(directory, points, cells, point_data, cell_data, summary):
-    """The fields (vertex and cell data) on the mesh of ``points`` (n, d) and
-    ``cells`` (n_cells, d + 1) and the summary, as a whole, into directory
-    (a whole discretisation's: :func:`write_blocks` writes a distributed one)."""
-    directory = os.path.abspath(directory)
-    staging = _staging(directory)
-    try:
-        cells = [(cell_type(points.shape[1]), np.asarray(cells, dtype=np.int64))]
-        meshio.Mesh(points, cells, point_data=point_data,
-                    cell_data={name: [values] for name, values in cell_data.items()}
-                    ).write(os.path.join(staging, FIELDS[0]))
-        _write_summary(staging, summary)
-        _swap_in(staging, directory)
-    finally:
-        discard_staging()
-
-
 _XDMF_TYPES = {1: "Scalar", 2: "Vector", 3: "Tensor"}      # by the rank of a field's values
 
 
@@ -197,6 +178,14 @@ def _write_h5(path, comm, groups):
                     dataset[start:start + len(values)] = values
 
 
+def check_writer(comm):
+    """Several ranks of ``comm`` (mpi4py) can write together (InputError
+    otherwise: a run checks it before any work)."""
+    import h5py
+    if comm.size > 1 and not h5py.get_config().mpi:
+        raise InputError("writing from several ranks needs h5py's MPI build (Debian: python3-h5py-mpi)")
+
+
 def write_blocks(directory, comm, blocks, center, summary, series=()):
     """The output contract written by every rank of ``comm`` (mpi4py) at
     once: ``blocks`` {name: (start, values, global shape)} holds this rank's
@@ -206,9 +195,7 @@ def write_blocks(directory, comm, blocks, center, summary, series=()):
     writes fields.xdmf and the summary.  ``series`` [(t, field blocks,
     center)]: an inertial run's time series, series.xdmf + series.h5 on the
     same mesh.  As :func:`write`: whole or not at all."""
-    import h5py
-    if comm.size > 1 and not h5py.get_config().mpi:
-        raise InputError("writing from several ranks needs h5py's MPI build (Debian: python3-h5py-mpi)")
+    check_writer(comm)
     directory = os.path.abspath(directory)
     staging = comm.bcast(_staging(directory) if comm.rank == 0 else None)
     mesh = {name: blocks[name] for name in ("points", "cells")}

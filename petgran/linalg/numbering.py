@@ -182,14 +182,10 @@ class Numbering:
             vec.assemble()
         return vec
 
-    # -- the protocol of the problem's layout (as linalg.layout.Layout) -------------------
+    # -- what the problem reads and writes ------------------------------------------
     def vector(self, values, kind):
         """A distributed Vec holding local values the ranks agree on (a velocity, a λ)."""
         return self.assemble_vector(kind, values, add=False)
-
-    def gather(self, vec, kind):
-        """The values of this rank's local entries: what its discretisation reads."""
-        return self.local_values(vec, kind)
 
     def local_points(self, values):
         """Owned entries of a local per-point array (weights, μ, ...)."""

@@ -1,8 +1,8 @@
 """The creeping problem (§4): one set-up, many solves.
 
 :class:`CreepingProblem` takes the assembled system (A, H, l, k) of a
-discretisation and sets up once what every solve shares: the layout of the
-unknowns over the ranks, the PETSc copies of A and H, the velocity solver
+discretisation and sets up once what every solve shares: the numbering of
+the unknowns over the ranks, the PETSc A and H, the velocity solver
 (its factorisation), the Delassus operator W = H A⁻¹ Hᵀ, the law at the
 owned constraint points and the inner solver.  :meth:`CreepingProblem.solve`
 then solves the dual problem (36) for a load l, a lift k and a starting λ,
@@ -21,7 +21,6 @@ from .. import meshes, options
 from ..errors import InputError
 from ..fem import assembly, dirichlet, reference
 from ..linalg.delassus import delassus_operator, solve, stiffened_delassus, velocity_solver
-from ..linalg.layout import Layout, compile_kernels
 from ..linalg.numbering import Numbering
 from ..linalg.partition import distribute
 from ..rheology import kernels
@@ -45,8 +44,8 @@ class CreepingSolution:
     strain: np.ndarray        # (n_Q, s) γ (weighted strain rate)
     statistics: dict
     timings: dict
+    numbering: Numbering      # of this rank's part of the mesh, disc
     cell_fields: dict = field(default_factory=dict)   # written beside stress and pressure
-    numbering: Numbering | None = None   # disc is this rank's part (None: disc is the whole)
 
 
 def stress_scale(rheology):
@@ -72,18 +71,12 @@ def build_mesh(case):
     return mesh
 
 
-def _discretise(mesh, case, inverse_dt=0.0):
+def discretise_on(mesh, case, inverse_dt=0.0):
+    """The discretisation of ``case`` on ``mesh`` (a rank's part, or a whole mesh)."""
     rheo = case["rheology"]
     return assembly.discretise(mesh, case["discretisation"]["element"], re=rheo["re"], bulk=rheo["bulk"],
                                gravity=case["forcing"]["gravity"], boundaries=boundary_data(case),
                                inverse_dt=inverse_dt)
-
-
-def discretise_case(case):
-    """The whole mesh and discretisation of ``case`` (on every rank) and its
-    system (A, H, l, k) with the Dirichlet values eliminated, as scipy arrays."""
-    disc = _discretise(build_mesh(case), case)
-    return disc, dirichlet.eliminate_dirichlet(disc)
 
 
 @dataclass
@@ -156,7 +149,7 @@ def distribute_case(case, comm=None, timings=None, inverse_dt=0.0):
     del mesh                                         # no rank holds the whole mesh from here on
     stage("distribution")
     try:
-        disc = _discretise(dmesh.mesh, case, inverse_dt)
+        disc = discretise_on(dmesh.mesh, case, inverse_dt)
         stage("cells")
         numbering = Numbering.build(dmesh, disc)
     finally:
@@ -178,18 +171,15 @@ def _labelled(rows, columns):
 
 
 class CreepingProblem:
-    """The solver of ``-petgran_solver`` set up once on the system (A, H, l, k)
-    of ``disc`` (Dirichlet values eliminated); :meth:`solve` many times.
-    The system is either the whole one as scipy arrays on every rank
-    (:func:`discretise_case`: the time stepper, the rate-dependent viscosity),
-    distributed here along the longest extent, or a :class:`DistributedSystem`
-    with the ``numbering`` of this rank's ``disc`` (:func:`distribute_case`).
-    ``scale``: the stress of a unit strain rate per constraint point (η_r = 2/Re
-    by default), the metric in which the law's residuals are measured.
-    ``stiffened``: where WΞW ≠ W, ADMM's λ-step through a second
+    """The solver of ``-petgran_solver`` set up once on the
+    :class:`DistributedSystem` (A, H, l, k) of this rank's ``disc`` and its
+    ``numbering`` (:func:`distribute_case`); :meth:`solve` many times.
+    ``scale``: the stress of a unit strain rate per constraint point of disc
+    (η_r = 2/Re by default), the metric in which the law's residuals are
+    measured.  ``stiffened``: where WΞW ≠ W, ADMM's λ-step through a second
     factorisation, of A + Hᵀ(Ξ/σ)H (the inertial steps); else no ADMM there."""
 
-    def __init__(self, disc, system, rheology, comm=None, scale=None, stiffened=False, numbering=None):
+    def __init__(self, disc, system, rheology, comm=None, *, numbering, scale=None, stiffened=False):
         self.comm = comm or PETSc.COMM_WORLD
         self.disc, self.system = disc, system
         start = time.perf_counter()
@@ -198,8 +188,9 @@ class CreepingProblem:
         if self.kind == "interior_point":
             if self.comm.getSize() > 1:
                 raise InputError("the interior-point baseline (Clarabel) runs on one rank only")
-            if numbering is not None:
-                self.system, self.velocity_order = _replicated(system, numbering), numbering.indices("velocity")
+            self.order = numbering.indices("velocity"), numbering.indices("stress")
+            self.A_whole, self.H_whole = _whole(system.A, self.order[0], self.order[0]), \
+                _whole(system.H, *self.order[::-1])
             self.law = Law(rheology["mu"], rheology["bi"], disc.point_weights, scale, PETSc.COMM_SELF)
             self.test = StoppingTest(self.law.fb_defined)
             self.rheology = rheology
@@ -217,24 +208,16 @@ class CreepingProblem:
                                                 stiffened=partial(stiffened_delassus, self.A, self.H)
                                                 if stiffened else None)
             self.cadoux = CadouxSolver(self.W, self.law, self.tao, self.inner,
-                                       self.layout.vector(self._no_stress(), "stress"))
+                                       self.numbering.vector(self._no_stress(), "stress"))
             self.test = self.cadoux.test
             self.setup_products, self.setup_ksp_iterations = self._counts()
         self.setup_seconds = time.perf_counter() - start
 
     def _distribute(self, disc, system, rheology, scale, numbering):
-        """The layout, the PETSc A and H and the law at the owned points."""
-        if numbering is None:
-            A, H, _, _ = system
-            d = disc.dim
-            self.layout = Layout.build(disc.basis.doflocs[:, ::d].T, disc.point_coords, disc.stress_size, self.comm)
-            self.A = self.layout.matrix(A, "velocity", "velocity")
-            self.H = self.layout.matrix(H, "stress", "velocity")
-            weights = self.layout.local_points(disc.point_weights)
-        else:
-            self.layout, self.A, self.H, weights = numbering, system.A, system.H, system.weights
-        self.law = Law(rheology["mu"], rheology["bi"], weights,
-                       self.layout.local_points(scale) if np.ndim(scale) else scale, self.comm)
+        """The numbering, the PETSc A and H and the law at the owned points."""
+        self.numbering, self.A, self.H = numbering, system.A, system.H
+        self.law = Law(rheology["mu"], rheology["bi"], system.weights,
+                       numbering.local_points(scale) if np.ndim(scale) else scale, self.comm)
 
     def _counts(self):
         """Delassus products and their KSP iterations so far: W's and those
@@ -244,31 +227,29 @@ class CreepingProblem:
 
     def set_friction(self, mu):
         """μ per constraint point of disc (scikit-fem order): a new law, the same A."""
-        self.law.set_friction(mu if self.kind == "interior_point" else self.layout.local_points(mu))
+        self.law.set_friction(mu if self.kind == "interior_point" else self.numbering.local_points(mu))
 
     def solve(self, l=None, k=None, lam0=None):
-        """Solve for the load l and lift k (arrays in disc's scikit-fem
-        numbering; the system's own by default) from λ0 ((n_Q, s) or flat;
-        zero by default).  Returns (velocity, λ, γ, statistics), the arrays
-        in disc's numbering; the statistics count this solve's Delassus
-        products and velocity solves."""
-        _, _, l_sys, k_sys = _parts(self.system)
-        l = l_sys if l is None else l
-        k = k_sys if k is None else k
+        """Solve for the load l and lift k (distributed Vecs, the system's own
+        by default) from λ0 (disc's points, (n_Q, s) or flat; zero by default).
+        Returns (velocity, λ, γ, statistics), the arrays in disc's numbering;
+        the statistics count this solve's Delassus products and velocity solves."""
+        l = self.system.l if l is None else l
+        k = self.system.k if k is None else k
         if self.kind == "interior_point":
             return self._interior_point(l, k)
         if self.kind == "primal_dual":
             return self._primal_dual(l, k)
-        layout = self.layout
+        numbering = self.numbering
         start = time.perf_counter()
         products, ksp_before = self._counts()
-        l_p, k_p = self._vector(l, "velocity"), self._vector(k, "stress")
+        l_p, k_p = l.copy(), k.copy()
         u = self.A.createVecs()[0]
         ksp_its = solve(self.ksp, l_p, u)            # w = H A⁻¹ l + k  (36)
         w = k_p.duplicate()
         self.H.mult(u, w)
         w.axpy(1.0, k_p)
-        lam = layout.vector(self._no_stress() if lam0 is None else np.ravel(lam0), "stress")
+        lam = numbering.vector(self._no_stress() if lam0 is None else np.ravel(lam0), "stress")
         try:
             stats, gamma = self.cadoux.solve(w, lam)
             rhs = l_p.duplicate()
@@ -276,9 +257,9 @@ class CreepingProblem:
             rhs.axpy(1.0, l_p)
             ksp_its += solve(self.ksp, rhs, u)      # u = A⁻¹(Hᵀλ + l)  (35a)
             s = self.disc.stress_size
-            velocity = layout.gather(u, "velocity")
-            stress = layout.gather(lam, "stress").reshape(-1, s)
-            strain = layout.gather(gamma, "stress").reshape(-1, s)
+            velocity = numbering.local_values(u, "velocity")
+            stress = numbering.local_values(lam, "stress").reshape(-1, s)
+            strain = numbering.local_values(gamma, "stress").reshape(-1, s)
             statistics = self._statistics(stats, lam, gamma)
             rhs.destroy(), gamma.destroy()
         finally:
@@ -298,34 +279,29 @@ class CreepingProblem:
         """λ = 0 at the points of this rank's discretisation."""
         return np.zeros(self.disc.n_points * self.disc.stress_size)
 
-    def _vector(self, values, kind):
-        """A new distributed Vec: a copy of the system's, or from an array."""
-        return values.copy() if isinstance(values, PETSc.Vec) else self.layout.vector(values, kind)
-
     def _interior_point(self, l, k):
-        A, H, _, _ = self.system
-        if isinstance(l, PETSc.Vec):           # (one rank: the PETSc numbering's vector in scikit-fem's order)
-            l = l.array[self.velocity_order]
         start = time.perf_counter()
         rheo = self.rheology
-        stats, u, lam, gamma = solve_primal(A, H, l, k, self.law, rheo["mu"], rheo["bi"], self.test)
+        u_order, s_order = self.order          # (one rank: the PETSc numbering's vectors in scikit-fem's order)
+        stats, u, lam, gamma = solve_primal(self.A_whole, self.H_whole, l.array[u_order], k.array[s_order], self.law,
+                                            rheo["mu"], rheo["bi"], self.test)
         statistics = self._statistics(stats, lam.ravel(), gamma)
         statistics.update(solver="interior_point", interior_point_iterations=stats.inner_iterations,
                           delassus_products=0, ranks=1, seconds=time.perf_counter() - start)
         return u, lam, gamma.reshape(lam.shape), statistics
 
     def _primal_dual(self, l, k):
-        layout, start = self.layout, time.perf_counter()
-        l_p, k_p = self._vector(l, "velocity"), self._vector(k, "stress")
+        numbering, start = self.numbering, time.perf_counter()
+        l_p, k_p = l.copy(), k.copy()
         try:
             stats, u, lam, gamma = self.primal_dual.solve(l_p, k_p)
         finally:
             l_p.destroy(), k_p.destroy()
         s = self.disc.stress_size
         statistics = self._statistics(stats, lam, gamma)
-        velocity = layout.gather(u, "velocity")
-        stress = layout.gather(lam, "stress").reshape(-1, s)
-        strain = layout.gather(gamma, "stress").reshape(-1, s)
+        velocity = numbering.local_values(u, "velocity")
+        stress = numbering.local_values(lam, "stress").reshape(-1, s)
+        strain = numbering.local_values(gamma, "stress").reshape(-1, s)
         ksp = self.primal_dual.ksp
         statistics.update(solver="primal_dual", primal_dual_iterations=stats.iterations,
                           factorisations=stats.inner_iterations, delassus_products=0,
@@ -352,33 +328,27 @@ class CreepingProblem:
         }
 
     def destroy(self):
+        """What the set-up made (A and H are the system's: its owner destroys them)."""
         if self.kind == "primal_dual":
             self.primal_dual.destroy()
-            self.A.destroy(), self.H.destroy()
         elif self.kind != "interior_point":
             stiffened = (self.inner.V, self.inner.V_context.ksp) if self.inner.V else ()
-            for obj in (self.tao, self.W, self.ksp, *stiffened, self.A, self.H):
+            for obj in (self.tao, self.W, self.ksp, *stiffened):
                 obj.destroy()
 
 
-def _parts(system):
-    return (system.A, system.H, system.l, system.k) if isinstance(system, DistributedSystem) else system
-
-
-def _replicated(system, numbering):
-    """A one-rank DistributedSystem as scipy arrays in the scikit-fem numbering
-    of its discretisation (the Clarabel baseline's input)."""
+def _whole(mat, rows, columns):
+    """A one-rank PETSc matrix as scipy, in the scikit-fem numbering of its
+    discretisation (``rows``, ``columns``: the PETSc index of each; the
+    Clarabel baseline's input)."""
     import scipy.sparse as sp
-    u, s = numbering.indices("velocity"), numbering.indices("stress")
-    A, H = (sp.csr_matrix(m.getValuesCSR()[::-1], shape=m.getSize()) for m in (system.A, system.H))
-    return A[u][:, u], H[s][:, u], system.l.array[u], system.k.array[s]
+    return sp.csr_matrix(mat.getValuesCSR()[::-1], shape=mat.getSize())[rows][:, columns]
 
 
 def solve_creeping(case, comm=None):
     """Discretise ``case``, set up its problem and solve it once; the
     statistics count the set-up's Delassus products and KSP iterations too."""
     kernels.compile_all()       # outside the timings (numba's cache)
-    compile_kernels()
     start = time.perf_counter()
     parts = {}
     disc, numbering, system = distribute_case(case, comm, parts)

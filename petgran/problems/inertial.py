@@ -8,8 +8,9 @@ with a second factorisation of A + Hᵀ(Ξ/σ)H for ADMM's λ-step); a step
 changes the load (and, with μ(I), the law) and starts from the previous
 step's λ.  The mesh is distributed as a creeping run's
 (:func:`.creeping.distribute_case`): each rank integrates the load over its
-cells, the feet that leave them evaluated by the ranks holding them.  μ(I) (§6.2.2, :mod:`..rheology.mu_of_i`) is evaluated explicitly
-at the constraint points from the previous step's γ and λ.
+cells, the feet that leave them evaluated by the ranks holding them.  μ(I)
+(§6.2.2, :mod:`..rheology.mu_of_i`) is evaluated explicitly at the
+constraint points from the previous step's γ and λ.
 
 The discharge rate is the flux out through the ``outlet`` boundary,
 ∫ u·n ds; on a half-silo (a mesh with a symmetry ``axis``) it is doubled:

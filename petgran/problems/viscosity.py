@@ -19,22 +19,23 @@ stress, at η = 1/Re; rigid = 1e-3 by default): u = 0 then solves the problem
 whatever η, and iterating would only amplify the solver's noise as η → 0.
 Near arctan μ that noise is what decides: at FB < 1e-4 on the h = 1/8 layer
 the first solve moves at 6e-4 of ‖A⁻¹l‖∞ at tan α = 0.98μ (at rest), at
-1.7e-2 at 1.02μ (flowing); bench/bagnold/bagnold.md.  H, l and k do not
-depend on η; A and its factorisation are rebuilt at every iteration.
+1.7e-2 at 1.02μ (flowing); bench/bagnold/bagnold.md.  H and k do not
+depend on η; A (each rank's cells, :func:`.creeping.distribute_case`), the
+lifted load and the factorisation are rebuilt at every iteration.
 """
 import dataclasses
 import time
 
 import numpy as np
-import scipy.sparse.linalg as spla
+from petsc4py import PETSc
 
 from ..errors import ConvergenceError
 from ..fem import dirichlet
 from ..fem.assembly import viscous_form
 from ..fem.postprocess import strain_rate_norm
+from ..linalg.delassus import solve, velocity_solver
 from ..rheology import kernels
-from ..linalg.layout import compile_kernels
-from .creeping import CreepingProblem, CreepingSolution, discretise_case
+from .creeping import CreepingProblem, CreepingSolution, distribute_case
 
 HISTORY_COLUMNS = ("iteration", "velocity_change", "max_velocity", "delassus_products",
                    "fixed_point_iterations", "stopping_residual", "seconds")
@@ -45,13 +46,37 @@ def _cell_means(basis, eta):
     return (eta * basis.dx).sum(axis=1) / basis.dx.sum(axis=1)
 
 
-def _point_scale(disc, eta):
+def _point_scale(disc, eta, numbering):
     """2η at the constraint points (the law's metric, η_r = 2/Re elsewhere):
-    each cell's mean η, or the domain's mean for continuous stresses."""
+    each cell's mean η, or the domain's mean of the cells' for continuous stresses."""
     means = _cell_means(disc.basis, eta)
     if disc.point_elements is None:
-        return np.full(disc.n_points, 2.0 * float(np.mean(means)))
+        mean = numbering.reduce(float(means.sum()), "sum") / numbering.global_cells
+        return np.full(disc.n_points, 2.0 * mean)
     return 2.0 * means[disc.point_elements]
+
+
+def _free_speed(system):
+    """‖A⁻¹l‖∞: the speed of the load without any stress."""
+    ksp = velocity_solver(system.A)
+    u = system.A.createVecs()[0]
+    try:
+        solve(ksp, system.l, u)
+        return u.norm(PETSc.NormType.INFINITY)
+    finally:
+        ksp.destroy(), u.destroy()
+
+
+def _with_viscosity(disc, numbering, system, eta, bulk):
+    """disc and the system with A assembled for η (H and k do not change)."""
+    disc = dataclasses.replace(disc, A=viscous_form(disc.basis, eta, bulk))
+    dofs, _, owned = system.dirichlet
+    A = dirichlet.eliminated_matrix(disc.A, dofs, owned)
+    l = dirichlet.lifted(disc.A, disc.l, *system.dirichlet)
+    rebuilt = dataclasses.replace(system, A=numbering.matrix(A, "velocity", "velocity"),
+                                  l=numbering.assemble_vector("velocity", l))
+    system.A.destroy(), system.l.destroy()
+    return disc, rebuilt
 
 
 def solve_rate_viscosity(case, comm=None):
@@ -59,43 +84,47 @@ def solve_rate_viscosity(case, comm=None):
     the statistics are the last solve's, with the fixed point's history, and
     count every iteration's Delassus products."""
     kernels.compile_all()
-    compile_kernels()
-    control = case["viscosity"]
+    control, rheology = case["viscosity"], case["rheology"]
     start = time.perf_counter()
-    disc, system = discretise_case(case)
-    timings = {"assembly": time.perf_counter() - start, "setup": 0.0, "solve": 0.0}
+    parts = {}
+    disc, numbering, system = distribute_case(case, comm, parts)
+    timings = {"assembly": time.perf_counter() - start, "assembly_parts": parts, "setup": 0.0, "solve": 0.0}
     basis, omega = disc.basis, control["relaxation"]
-    eta = np.full(basis.dx.shape, 1.0 / case["rheology"]["re"])
-    free_speed = float(np.abs(spla.spsolve(system[0].tocsc(), system[2])).max())
+    eta = np.full(basis.dx.shape, 1.0 / rheology["re"])
     velocity, stress, history, products = None, None, [], 0
-    for iteration in range(1, control["max_it"] + 1):
-        began = time.perf_counter()
-        if iteration > 1:
-            disc = dataclasses.replace(disc, A=viscous_form(basis, eta, case["rheology"]["bulk"]))
-            system = dirichlet.eliminate_dirichlet(disc)
-        problem = CreepingProblem(disc, system, case["rheology"], comm, scale=_point_scale(disc, eta))
-        try:
-            new, stress, strain, statistics = problem.solve(lam0=stress)
-        finally:
-            problem.destroy()
-        timings["setup"] += problem.setup_seconds
-        timings["solve"] += statistics.pop("seconds")
-        products += statistics["delassus_products"] + problem.setup_products
-        top = float(np.abs(new).max())
-        change = float(np.abs(new - velocity).max()) / top if velocity is not None and top > 0 else np.inf
-        velocity = new
-        history.append((iteration, change, top, statistics["delassus_products"] + problem.setup_products,
-                        statistics["fixed_point_iterations"], statistics["stopping_residual"],
-                        time.perf_counter() - began))
-        rigid = iteration == 1 and top <= control["rigid"] * free_speed
-        if rigid or change <= control["tol"]:
-            break
-        eta = (1.0 - omega) * eta + omega * strain_rate_norm(basis, velocity)
-    else:
-        raise ConvergenceError(f"viscosity fixed point: the velocity still changes by {change:.2e} "
-                               f"(viscosity.tol = {control['tol']:g}) after {control['max_it']} iterations")
+    try:
+        free_speed = _free_speed(system)
+        for iteration in range(1, control["max_it"] + 1):
+            began = time.perf_counter()
+            if iteration > 1:
+                disc, system = _with_viscosity(disc, numbering, system, eta, rheology["bulk"])
+            problem = CreepingProblem(disc, system, rheology, comm, scale=_point_scale(disc, eta, numbering),
+                                      numbering=numbering)
+            try:
+                new, stress, strain, statistics = problem.solve(lam0=stress)
+            finally:
+                problem.destroy()
+            timings["setup"] += problem.setup_seconds
+            timings["solve"] += statistics.pop("seconds")
+            products += statistics["delassus_products"] + problem.setup_products
+            top = numbering.reduce(float(np.abs(new).max()), "max")
+            change = (numbering.reduce(float(np.abs(new - velocity).max()), "max") / top
+                      if velocity is not None and top > 0 else np.inf)
+            velocity = new
+            history.append((iteration, change, top, statistics["delassus_products"] + problem.setup_products,
+                            statistics["fixed_point_iterations"], statistics["stopping_residual"],
+                            time.perf_counter() - began))
+            rigid = iteration == 1 and top <= control["rigid"] * free_speed
+            if rigid or change <= control["tol"]:
+                break
+            eta = (1.0 - omega) * eta + omega * strain_rate_norm(basis, velocity)
+        else:
+            raise ConvergenceError(f"viscosity fixed point: the velocity still changes by {change:.2e} "
+                                   f"(viscosity.tol = {control['tol']:g}) after {control['max_it']} iterations")
+    finally:
+        system.destroy()
     statistics.update(delassus_products=products, viscosity_iterations=len(history),
                       viscosity_stop="no flow" if rigid else "velocity change",
                       viscosity_history={name: [row[i] for row in history] for i, name in enumerate(HISTORY_COLUMNS)})
     return CreepingSolution(disc=disc, velocity=velocity, stress=stress, strain=strain, statistics=statistics,
-                            timings=timings, cell_fields={"viscosity": _cell_means(basis, eta)})
+                            timings=timings, cell_fields={"viscosity": _cell_means(basis, eta)}, numbering=numbering)
