@@ -25,7 +25,7 @@ $(VENV)/.debian:
 
 $(VENV)/.installed: $(VENV)/.debian pyproject.toml constraints.txt
 	$(PY) -m pip install -q -c constraints.txt -e '.[test,bench,mesh]'
-	$(PY) -c "import petgran.linalg.layout, skfem, meshio, h5py, gmsh; print('petgran set up with PETSc', petgran.linalg.layout.petsc_version())"
+	$(PY) -c "import petgran, skfem, meshio, h5py, gmsh; from petsc4py import PETSc; print('petgran set up with PETSc', '.'.join(map(str, PETSc.Sys.getVersion())))"
 	touch $@
 
 test: test-serial test-mpi
@@ -69,7 +69,8 @@ case-silo-fields: setup
 bench-primal-dual: setup
 	$(PY) scripts/primal_dual.py --out bench/primal_dual $(if $(QUICK),--quick)
 
-# Serial against two ranks, silo Meshes 3-4: wall time split, memory per rank (about 8 min; QUICK=1: Mesh 3)
+# Serial against two ranks, silo Meshes 3-4 and the 3D silo: wall time split, memory and MPI traffic per rank
+# (about 35 min; QUICK=1: Mesh 3 alone)
 bench-parallel: setup
 	$(PY) scripts/parallel.py --out bench/parallel $(if $(QUICK),--quick)
 

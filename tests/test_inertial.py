@@ -171,6 +171,31 @@ def test_two_ranks_give_the_serial_discharge(tmp_path, uninterrupted, ranks):
         assert np.abs(velocity - serial_velocity).max() <= 5e-3 * np.abs(serial_velocity).max()
 
 
+def test_a_killed_two_rank_run_restarts_from_its_ranks_checkpoint(tmp_path, uninterrupted):
+    """Each rank writes its part, rank 0 points checkpoint.json at them: a
+    restart on two ranks continues the run (the serial rates to the solver's bound)."""
+    out = tmp_path / "out"
+    code = ["mpiexec", "-n", "2", "--oversubscribe", sys.executable, "-m", "petgran.cli", "run", str(DISCHARGE),
+            *SHORT, "--out", str(out)]
+    process = subprocess.Popen(code, cwd=tmp_path, env=mpiexec_env(), stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and not process.stdout.readline().startswith("step     4"):
+        pass
+    os.killpg(process.pid, signal.SIGKILL)
+    process.communicate()
+    work = tmp_path / ".out.petgran-work"
+    pointer = json.loads((work / "checkpoint.json").read_text())
+    assert pointer["ranks"] == 2 and pointer["step"] >= 3 and not out.exists()   # step 4 printed, then written
+    assert all((work / f"checkpoint.{pointer['step']:08d}.r{rank}.npz").exists() for rank in (0, 1))
+    resumed = subprocess.run([*code, "--restart", "--quiet"], cwd=tmp_path, env=mpiexec_env(), capture_output=True,
+                             text=True, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr
+    _, rates = _history(out)
+    _, serial = _history(uninterrupted)
+    assert len(rates) == 8 and np.abs(rates - serial).max() <= 5e-3 * np.abs(serial).max()
+
+
 def test_a_restart_on_another_number_of_ranks_is_refused(tmp_path):
     out = tmp_path / "out"
     code = [sys.executable, "-m", "petgran.cli", "run", str(DISCHARGE), *SHORT, "--out", str(out)]
