@@ -14,13 +14,13 @@ def eliminate(A, H, l, dofs, values, owned=None):
     sum over ranks puts the identity and the value (the rank owning the
     row); all by default.
     """
+    eliminated = eliminated_matrix(A, dofs, owned)
     keep = np.ones(A.shape[0])
     keep[dofs] = 0.0
     columns = H.tocsr(copy=True)
     columns.data *= keep[columns.indices]
     columns.eliminate_zeros()
-    return eliminated_matrix(A, dofs, owned), columns, lifted(A, l, dofs, values, owned), \
-        H @ _lift(A.shape[0], dofs, values)
+    return eliminated, columns, lifted(A, l, dofs, values, owned), H @ _lift(A.shape[0], dofs, values)
 
 
 def eliminated_matrix(A, dofs, owned=None):
