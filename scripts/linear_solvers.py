@@ -1,8 +1,10 @@
 """The velocity solvers behind the Delassus products, measured where they
 are used: the default nonsmooth solve of the creeping silo (FB < --tol) on
-each Table 2 mesh, once per linear solver, serial and under mpiexec -n 2.
+each Table 2 mesh and on the 3D silo, once per linear solver, serial and
+under mpiexec -n 2.
 
-    python scripts/linear_solvers.py --out bench [--meshes 1 2 3 4] [--ranks 1 2] [--tol 1e-2]
+    python scripts/linear_solvers.py --out bench [--meshes 1 2 3 4] [--three-d-h 0.25 ...]
+                                     [--ranks 1 2] [--tol 1e-2]
 
 Every run is its own ``petgran run`` process (one after the other, same
 machine); its summary.json gives the set-up (PETSc copies of A and H, the
@@ -22,19 +24,21 @@ from table2 import MESHES, mpiexec_env  # (importing table2 also initialises PET
 
 from petgran.io.output import machine
 
-CG_AMG = ["-petgran_A_ksp_type", "cg", "-petgran_A_pc_type", "hypre"]
+WARM = ["-petgran_A_ksp_initial_guess_nonzero", "1"]
+BOOMERAMG = ["-petgran_A_ksp_type", "cg", "-petgran_A_pc_type", "hypre", *WARM]
+GAMG = ["-petgran_A_ksp_type", "cg", "-petgran_A_pc_type", "gamg", *WARM]   # the rigid-body modes: its near-null space
 # name: (ranks, options)
 SOLVERS = {
     "CHOLMOD (default)": (1, []),
     "MUMPS Cholesky": (1, ["-petgran_A_pc_factor_mat_solver_type", "mumps"]),
-    "CG + BoomerAMG": (1, CG_AMG),
-    "CG + BoomerAMG, warm start": (1, CG_AMG + ["-petgran_A_ksp_initial_guess_nonzero", "1"]),
-    "CHOLMOD on each rank (default)": (2, []),
-    "MUMPS Cholesky, distributed": (2, ["-petgran_A_pc_type", "cholesky"]),
-    "CG + BoomerAMG, warm start, distributed": (
-        2, CG_AMG + ["-petgran_A_ksp_initial_guess_nonzero", "1"]),
+    "CG + BoomerAMG, warm start": (1, BOOMERAMG),
+    "CG + GAMG, warm start": (1, GAMG),
+    "MUMPS distributed (default)": (2, []),
+    "CHOLMOD on each rank": (2, ["-petgran_A_pc_type", "redundant"]),
+    "CG + BoomerAMG, warm start, distributed": (2, BOOMERAMG),
+    "CG + GAMG, warm start, distributed": (2, GAMG),
 }
-DEFAULTS = {1: "CHOLMOD (default)", 2: "CHOLMOD on each rank (default)"}
+DEFAULTS = {1: "CHOLMOD (default)", 2: "MUMPS distributed (default)"}
 
 
 def command(ranks):
@@ -42,11 +46,10 @@ def command(ranks):
     return petgran if ranks == 1 else ["mpiexec", "-n", str(ranks), *petgran]
 
 
-def run(vertices, ranks, settings, tol, timeout):
+def run(case, setting, ranks, settings, tol, timeout):
     """One solve in its own process: its summary.json, or the reason it has none."""
     with tempfile.TemporaryDirectory() as out:
-        args = [*command(ranks), "run", "cases/silo_creeping.toml", "--set", f"mesh.vertices={vertices}",
-                "--out", out, "-petgran_tol", str(tol), "-petgran_residual", "fischer_burmeister", *settings]
+        args = [*command(ranks), "run", case, "--set", setting, "--out", out, "-petgran_tol", str(tol), "-petgran_residual", "fischer_burmeister", *settings]
         try:
             done = subprocess.run(args, capture_output=True, text=True, timeout=timeout, env=mpiexec_env())
         except subprocess.TimeoutExpired:
@@ -69,13 +72,13 @@ def row_of(number, name, ranks, summary, failure):
                 fb_residual=solver["fischer_burmeister_residual"])
 
 
-def write(out, tol, rows):
+def write(out, tol, rows, invocation):
     info = machine()
     with open(os.path.join(out, "linear_solvers.json"), "w") as handle:
         json.dump({"machine": info, "tol": tol, "rows": rows}, handle, indent=1)
     lines = ["# Velocity solvers of the Delassus products: creeping silo, default nonsmooth solve", "",
-             f"Machine: {info['cpu']}, {info['cores']} cores; `scripts/linear_solvers.py` "
-             f"(`make bench-linear`).  FB < {tol:g}, the default solver otherwise.  Set-up: the PETSc "
+             f"Machine: {info['cpu']}, {info['cores']} cores; `python scripts/linear_solvers.py {invocation}` "
+             f"(`make bench-linear`: every mesh).  FB < {tol:g}, the default solver otherwise.  Set-up: the PETSc "
              "copies of A and H, the factorisation or the AMG set-up, the inner solver's set-up.  "
              "Per product: the solve's seconds over its Delassus products (the two solves with A "
              "outside them included).  Versus default: set-up + solve over the default's of the same "
@@ -104,23 +107,28 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="bench")
     parser.add_argument("--meshes", type=int, nargs="*", default=[1, 2, 3, 4], choices=range(1, 5))
+    parser.add_argument("--three-d-h", type=float, nargs="*", default=[0.5, 0.25],
+                        help="mesh sizes of the 3D silo (cases/silo_3d.toml)")
     parser.add_argument("--ranks", type=int, nargs="*", default=[1, 2], choices=(1, 2))
     parser.add_argument("--tol", type=float, default=1e-2, help="FB tolerance (max over points)")
     parser.add_argument("--timeout", type=float, default=900.0, help="seconds of one run before it is a failure")
     args = parser.parse_args()
     os.makedirs(args.out, exist_ok=True)
+    invocation = " ".join(sys.argv[1:])
+    meshes = [(str(n), "cases/silo_creeping.toml", f"mesh.vertices={MESHES[n - 1]}") for n in args.meshes]
+    meshes += [(f"3D h {h:g}", "cases/silo_3d.toml", f"mesh.h={h}") for h in args.three_d_h]
     rows = []
-    for number in args.meshes:
+    for label, case, setting in meshes:
         for name, (ranks, settings) in SOLVERS.items():
             if ranks not in args.ranks:
                 continue
-            summary, failure = run(MESHES[number - 1], ranks, settings, args.tol, args.timeout)
-            rows.append(row_of(number, name, ranks, summary, failure))
+            summary, failure = run(case, setting, ranks, settings, args.tol, args.timeout)
+            rows.append(row_of(label, name, ranks, summary, failure))
             r = rows[-1]
-            print(f"mesh {number}, {name}: " + (r["status"] if r["status"] != "ok" else
+            print(f"mesh {label}, {name}: " + (r["status"] if r["status"] != "ok" else
                   f"set-up {r['timings']['setup']:.3g} s, solve {r['timings']['solve']:.3g} s, "
                   f"{r['products']} products"), flush=True)
-            write(args.out, args.tol, rows)
+            write(args.out, args.tol, rows, invocation)
 
 
 if __name__ == "__main__":

@@ -83,26 +83,27 @@ def test_robustness_applies_its_options_and_records_them(tmp_path):
 
 def linear_solvers(out, *args):
     return subprocess.run([sys.executable, "scripts/linear_solvers.py", "--out", str(out), "--meshes", "1",
-                           "--ranks", "1", *args], cwd=ROOT, env=subprocess_env(), capture_output=True,
+                           "--three-d-h", "--ranks", "1", *args], cwd=ROOT, env=subprocess_env(), capture_output=True,
                           text=True, timeout=300)
 
 
 def test_linear_solvers_compare_the_velocity_solvers_on_one_solve(tmp_path):
     """The linear-solver benchmark on Mesh 1: every serial solver reaches the
-    same solution in the same products, CG counts its iterations, and the
-    warm start saves some; a run past --timeout is a row with its reason."""
+    same solution in the same products, CG counts its iterations; a run past
+    --timeout is a row with its reason."""
     done = linear_solvers(tmp_path)
     assert done.returncode == 0, done.stderr
     rows = {r["solver"]: r for r in json.loads((tmp_path / "linear_solvers.json").read_text())["rows"]}
     assert [r["status"] for r in rows.values()] == ["ok"] * 4
-    cholmod, cg, warm = rows["CHOLMOD (default)"], rows["CG + BoomerAMG"], rows["CG + BoomerAMG, warm start"]
+    cholmod = rows["CHOLMOD (default)"]
     for row in rows.values():
         assert row["products"] == cholmod["products"] and row["fb_residual"] < 1e-2
-    # a factorisation is one application per solve; CG needs several, fewer from the last solution
+    # a factorisation is one application per solve; CG needs several
     assert cholmod["ksp_iterations"] == cholmod["products"] + 2
-    assert cholmod["ksp_iterations"] < warm["ksp_iterations"] < cg["ksp_iterations"]
+    for name in ("CG + BoomerAMG, warm start", "CG + GAMG, warm start"):
+        assert rows[name]["ksp_iterations"] > 2 * cholmod["ksp_iterations"]
     table = (tmp_path / "linear_solvers.md").read_text()
-    assert "| 1 | 658 | 5054 | 1 | CG + BoomerAMG |" in table
+    assert "| 1 | 658 | 5054 | 1 | CG + GAMG, warm start |" in table
     late = linear_solvers(tmp_path / "late", "--timeout", "0.01")
     assert late.returncode == 0, late.stderr
     rows = json.loads((tmp_path / "late" / "linear_solvers.json").read_text())["rows"]

@@ -113,11 +113,12 @@ def test_parallel_silo_matches_serial(petsc_options):
 
 
 @pytest.mark.parametrize("choice", [{}, {"petgran_A_pc_type": "redundant"},
-                                    {"petgran_A_pc_type": "redundant", "petgran_A_redundant_pc_type": "lu"}])
+                                    {"petgran_A_pc_type": "redundant", "petgran_A_redundant_pc_type": "lu"},
+                                    {"petgran_A_ksp_type": "cg", "petgran_A_pc_type": "gamg"}])
 def test_two_rank_velocity_solvers_from_the_command_line(choice):
     """The multi-rank default (MUMPS's distributed Cholesky), CHOLMOD of the
-    whole A on every rank and a user's inner LU (CHOLMOD has none: PETSc's)
-    all solve."""
+    whole A on every rank, a user's inner LU (CHOLMOD has none: PETSc's) and
+    CG + GAMG (the rigid-body modes its near-null space) all solve."""
     case = poiseuille("rheology.bi=0.3", h=1 / 8)
     serial = solve_creeping(case, comm=PETSc.COMM_SELF)
     guard = OptionsGuard()

@@ -3,11 +3,12 @@ warm starts, and the homogeneity of the Drucker-Prager law (Bi = 0: if (λ, u)
 solves the load l, (2λ, 2u) solves 2l)."""
 import numpy as np
 import pytest
+from petsc4py import PETSc
 
 from petgran.io import case as cases
-from petgran.problems.creeping import CreepingProblem, distribute_case
+from petgran.problems.creeping import CreepingProblem, distribute_case, dof_coordinates
 
-from conftest import SILO
+from conftest import CASES, SILO
 
 
 @pytest.fixture(scope="module")
@@ -44,3 +45,24 @@ def test_a_solved_start_ends_at_once(silo_problem):
     assert again["delassus_products"] == 1        # W λ0 for the residual, nothing else
     assert np.allclose(again_u, u, rtol=0, atol=1e-12 * np.abs(u).max())
     assert first["stopping_test"] == again["stopping_test"]
+
+
+@pytest.mark.parametrize("case_file, overrides, modes", [(SILO, ["mesh.vertices=300"], 3),
+                                                         (CASES / "poiseuille_3d.toml", ["mesh.h=0.5"], 6)])
+def test_the_rigid_body_modes_have_no_strain_rate(case_file, overrides, modes):
+    """The AMGs' near-null space (translations and rotations built from the dofs'
+    coordinates in the global numbering): γ = H u vanishes on each, so the
+    numbering's components are the scikit-fem basis's."""
+    case = cases.load(case_file, overrides)
+    disc, numbering, system = distribute_case(case)
+    coordinates = dof_coordinates(disc, numbering)
+    space = PETSc.NullSpace().createRigidBody(coordinates)
+    vectors = space.getVecs()
+    assert len(vectors) == modes
+    for vec in vectors:
+        u = numbering.local_values(vec, "velocity")
+        assert np.abs(u).max() > 0                  # (orthonormalised: small entries)
+        assert np.abs(disc.H @ u).max() <= 1e-12 * abs(disc.H).max() * np.abs(u).max()
+    dilation = numbering.local_values(coordinates, "velocity")       # u = x: strained everywhere
+    assert np.abs(disc.H @ dilation).max() > 0.1 * abs(disc.H).max()
+    space.destroy(), coordinates.destroy(), system.destroy()

@@ -6,7 +6,8 @@ options prefix ``petgran_A_``: a Cholesky factorisation made once by
 default (CHOLMOD serial, MUMPS's distributed one on more ranks: no rank holds
 the whole factor), any KSP/PC from the command line (``-petgran_A_pc_type
 redundant`` for CHOLMOD of the whole A on every rank, ``-petgran_A_ksp_type
-cg -petgran_A_pc_type hypre`` for CG + BoomerAMG).
+cg -petgran_A_pc_type hypre`` for CG + BoomerAMG, ``-petgran_A_pc_type gamg``
+for CG + GAMG; both AMGs get the rigid-body modes as A's near-null space).
 """
 from petsc4py import PETSc
 
@@ -30,11 +31,19 @@ REDUNDANT_CHOLMOD = {"redundant_pc_type": "cholesky", "redundant_pc_factor_mat_s
                      "redundant_pc_factor_mat_ordering_type": NATURAL}
 
 
-def velocity_solver(A):
+# The algebraic multigrids that read A's near-null space (PCHYPRE: with
+# -pc_hypre_boomeramg_vec_interp_variant, its interpolation vectors)
+NEAR_NULL_SPACE_PCS = (PETSc.PC.Type.GAMG, PETSc.PC.Type.HYPRE)
+
+
+def velocity_solver(A, coordinates=None):
     """KSP for A u = f: a Cholesky factorisation made once and reused by every
     Delassus product (CHOLMOD serial, bench/linear_solvers.md), any KSP/PC
     from the command line; the code defaults are merged under the prefix
-    only while the KSP reads its options."""
+    only while the KSP reads its options.  ``coordinates``: a velocity Vec
+    (block size d) of each dof's node coordinate along the dof's component;
+    with an algebraic multigrid the rigid-body modes made from it are A's
+    near-null space (the translations and rotations: zero strain rate)."""
     ksp = PETSc.KSP().create(comm=A.getComm())
     ksp.setOperators(A)
     ksp.setOptionsPrefix(PREFIX)
@@ -60,6 +69,10 @@ def velocity_solver(A):
                 pc.setFactorSolverType("cholmod")
                 if not PETSc.Options().hasName(PREFIX + "pc_factor_mat_ordering_type"):
                     pc.setFactorOrdering(NATURAL)
+        if coordinates is not None and pc.getType() in NEAR_NULL_SPACE_PCS:
+            modes = PETSc.NullSpace().createRigidBody(coordinates)
+            A.setNearNullSpace(modes)
+            modes.destroy()
         ksp.setUp()                  # the factorisation (PCREDUNDANT reads its inner options here)
     return ksp
 
@@ -107,12 +120,13 @@ def delassus_operator(H, ksp):
     return W, context
 
 
-def stiffened_delassus(A, H, xi, sigma):
+def stiffened_delassus(A, H, coordinates, xi, sigma):
     """V = H B⁻¹ Hᵀ with B = A + Hᵀ(Ξ/σ)H (ξ: a stress Vec of the ξ_q per
     component), a MatShell over a second factorisation made once: by
     Woodbury, (W + σΞ⁻¹)⁻¹ = (Ξ − ΞVΞ/σ)/σ, ADMM's λ-step for any A
     (:mod:`..solvers.inner.admm`).  B has A's sparsity (H couples the dofs
-    of one cell) and is factorised like A."""
+    of one cell) and is factorised like A (rigid motions have no strain
+    rate: A's near-null space is B's)."""
     scaled = H.copy()
     scaled.diagonalScale(L=xi)
     HtXH = H.transposeMatMult(scaled)
@@ -120,6 +134,6 @@ def stiffened_delassus(A, H, xi, sigma):
     B.axpy(1.0 / sigma, HtXH, structure=PETSc.Mat.Structure.DIFFERENT_NONZERO_PATTERN)
     for mat in (scaled, HtXH):
         mat.destroy()
-    ksp = velocity_solver(B)
+    ksp = velocity_solver(B, coordinates)
     B.destroy()                  # the KSP keeps its reference
     return delassus_operator(H, ksp)

@@ -202,11 +202,12 @@ class CreepingProblem:
             self.setup_products = self.setup_ksp_iterations = 0
         else:
             self._distribute(disc, system, rheology, scale, numbering)
-            self.ksp = velocity_solver(self.A)
+            self.coordinates = dof_coordinates(disc, numbering)
+            self.ksp = velocity_solver(self.A, self.coordinates)
             self.W, self.delassus = delassus_operator(self.H, self.ksp)
             self.tao, self.inner = inner_solver(self.W, self.law, self.comm, fold=False,
-                                                stiffened=partial(stiffened_delassus, self.A, self.H)
-                                                if stiffened else None)
+                                                stiffened=partial(stiffened_delassus, self.A, self.H,
+                                                                  self.coordinates) if stiffened else None)
             self.cadoux = CadouxSolver(self.W, self.law, self.tao, self.inner,
                                        self.numbering.vector(self._no_stress(), "stress"))
             self.test = self.cadoux.test
@@ -333,8 +334,16 @@ class CreepingProblem:
             self.primal_dual.destroy()
         elif self.kind != "interior_point":
             stiffened = (self.inner.V, self.inner.V_context.ksp) if self.inner.V else ()
-            for obj in (self.tao, self.W, self.ksp, *stiffened):
+            for obj in (self.tao, self.W, self.ksp, self.coordinates, *stiffened):
                 obj.destroy()
+
+
+def dof_coordinates(disc, numbering):
+    """The velocity Vec of each dof's node coordinate along the dof's
+    component (the global numbering interleaves a node's d components:
+    the rigid-body modes of :func:`..linalg.delassus.velocity_solver`)."""
+    component = numbering.indices("velocity") % disc.dim
+    return numbering.vector(disc.basis.doflocs[component, np.arange(disc.basis.N)], "velocity")
 
 
 def _whole(mat, rows, columns):
