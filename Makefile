@@ -101,8 +101,8 @@ bench-robustness: setup
 	$(PY) scripts/robustness.py --out bench --factors 0.1 0.2 0.3
 	$(PY) scripts/robustness.py --out bench/cadoux --options="-petgran_inner_fold 0"
 
-# The velocity solvers (CHOLMOD, MUMPS, CG + BoomerAMG) under the default nonsmooth solve, every
-# Table 2 mesh, serial and mpiexec -n 2 (about 6 min)
+# The velocity solvers (CHOLMOD, MUMPS, CG + BoomerAMG, CG + GAMG) under the default nonsmooth solve, every
+# Table 2 mesh and the 3D silo (h 0.5, 0.25), serial and mpiexec -n 2 (about 60 min: the AMGs in 3D)
 bench-linear: setup
 	$(PY) scripts/linear_solvers.py --out bench
 
