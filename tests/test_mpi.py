@@ -14,7 +14,8 @@ from petsc4py import PETSc
 from conftest import CASES, OptionsGuard, poiseuille
 from petgran.fem import postprocess
 from petgran.io import case as cases
-from petgran.problems.creeping import solve_creeping
+from petgran.linalg.partition import distribute
+from petgran.problems.creeping import build_mesh, solve_creeping
 
 WORLD = PETSc.COMM_WORLD
 pytestmark = [pytest.mark.mpi,
@@ -76,6 +77,19 @@ def test_each_rank_holds_its_part_of_the_mesh_and_of_the_system():
     assert all_ranks_agree(owned <= dofs < 1.1 * owned)       # the ghosts: the interface only
     assert mpi.allreduce(points) == numbering.sizes("points")[1]   # P1d points with their cells
     assert solution.velocity.shape == (dofs,) and solution.stress.shape == (points, disc.stress_size)
+
+
+def test_the_partition_is_the_same_on_every_distribution():
+    """PT-Scotch with one thread (petgran/__init__.py): with its threads three
+    distributions of one mesh gave three partitions, and a restart refused
+    its own checkpoint."""
+    case = cases.load(CASES / "silo_creeping.toml", ["mesh.vertices=2000"])
+    partitions = []
+    for _ in range(3):
+        dmesh = distribute(build_mesh(case) if WORLD.getRank() == 0 else None, WORLD)
+        partitions.append(dmesh.cell_ids.copy())
+        dmesh.destroy()
+    assert all_ranks_agree(all(np.array_equal(p, partitions[0]) for p in partitions))
 
 
 def test_run_case_writes_once_with_the_parallel_statistics(tmp_path):
