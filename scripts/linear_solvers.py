@@ -49,7 +49,8 @@ def command(ranks):
 def run(case, setting, ranks, settings, tol, timeout):
     """One solve in its own process: its summary.json, or the reason it has none."""
     with tempfile.TemporaryDirectory() as out:
-        args = [*command(ranks), "run", case, "--set", setting, "--out", out, "-petgran_tol", str(tol), "-petgran_residual", "fischer_burmeister", *settings]
+        args = [*command(ranks), "run", case, "--set", setting, "--out", out, "-petgran_tol", str(tol),
+                "-petgran_residual", "fischer_burmeister", *settings]
         try:
             done = subprocess.run(args, capture_output=True, text=True, timeout=timeout, env=mpiexec_env())
         except subprocess.TimeoutExpired:

@@ -40,10 +40,11 @@ def velocity_solver(A, coordinates=None):
     """KSP for A u = f: a Cholesky factorisation made once and reused by every
     Delassus product (CHOLMOD serial, bench/linear_solvers.md), any KSP/PC
     from the command line; the code defaults are merged under the prefix
-    only while the KSP reads its options.  ``coordinates``: a velocity Vec
-    (block size d) of each dof's node coordinate along the dof's component;
-    with an algebraic multigrid the rigid-body modes made from it are A's
-    near-null space (the translations and rotations: zero strain rate)."""
+    only while the KSP reads its options.  ``coordinates``: a callable
+    returning a velocity Vec (block size d) of each dof's node coordinate
+    along the dof's component, called only for an algebraic multigrid: the
+    rigid-body modes made from it are A's near-null space (the translations
+    and rotations: zero strain rate)."""
     ksp = PETSc.KSP().create(comm=A.getComm())
     ksp.setOperators(A)
     ksp.setOptionsPrefix(PREFIX)
@@ -70,9 +71,10 @@ def velocity_solver(A, coordinates=None):
                 if not PETSc.Options().hasName(PREFIX + "pc_factor_mat_ordering_type"):
                     pc.setFactorOrdering(NATURAL)
         if coordinates is not None and pc.getType() in NEAR_NULL_SPACE_PCS:
-            modes = PETSc.NullSpace().createRigidBody(coordinates)
+            vec = coordinates()
+            modes = PETSc.NullSpace().createRigidBody(vec)
             A.setNearNullSpace(modes)
-            modes.destroy()
+            modes.destroy(), vec.destroy()
         ksp.setUp()                  # the factorisation (PCREDUNDANT reads its inner options here)
     return ksp
 

@@ -202,12 +202,12 @@ class CreepingProblem:
             self.setup_products = self.setup_ksp_iterations = 0
         else:
             self._distribute(disc, system, rheology, scale, numbering)
-            self.coordinates = dof_coordinates(disc, numbering)
-            self.ksp = velocity_solver(self.A, self.coordinates)
+            coordinates = partial(dof_coordinates, disc, numbering)    # (for an AMG only)
+            self.ksp = velocity_solver(self.A, coordinates)
             self.W, self.delassus = delassus_operator(self.H, self.ksp)
             self.tao, self.inner = inner_solver(self.W, self.law, self.comm, fold=False,
                                                 stiffened=partial(stiffened_delassus, self.A, self.H,
-                                                                  self.coordinates) if stiffened else None)
+                                                                  coordinates) if stiffened else None)
             self.cadoux = CadouxSolver(self.W, self.law, self.tao, self.inner,
                                        self.numbering.vector(self._no_stress(), "stress"))
             self.test = self.cadoux.test
@@ -334,7 +334,7 @@ class CreepingProblem:
             self.primal_dual.destroy()
         elif self.kind != "interior_point":
             stiffened = (self.inner.V, self.inner.V_context.ksp) if self.inner.V else ()
-            for obj in (self.tao, self.W, self.ksp, self.coordinates, *stiffened):
+            for obj in (self.tao, self.W, self.ksp, *stiffened):
                 obj.destroy()
 
 
