@@ -33,12 +33,13 @@ SOLVERS = {
     "MUMPS Cholesky": (1, ["-petgran_A_pc_factor_mat_solver_type", "mumps"]),
     "CG + BoomerAMG, warm start": (1, BOOMERAMG),
     "CG + GAMG, warm start": (1, GAMG),
-    "MUMPS distributed (default)": (2, []),
+    "CHOLMOD on each subdomain (default)": (2, []),
+    "MUMPS distributed": (2, ["-petgran_A_pc_type", "cholesky"]),
     "CHOLMOD on each rank": (2, ["-petgran_A_pc_type", "redundant"]),
     "CG + BoomerAMG, warm start, distributed": (2, BOOMERAMG),
     "CG + GAMG, warm start, distributed": (2, GAMG),
 }
-DEFAULTS = {1: "CHOLMOD (default)", 2: "MUMPS distributed (default)"}
+DEFAULTS = {1: "CHOLMOD (default)", 2: "CHOLMOD on each subdomain (default)"}
 
 
 def command(ranks):

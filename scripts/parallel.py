@@ -4,11 +4,12 @@
 
 Runs ``cases/silo_creeping.toml`` (Table 2, FB < 1e-2) on Meshes 3 and 4,
 serially (CHOLMOD) and on two ranks with each two-rank velocity solver:
+CHOLMOD on each rank's subdomain with a dense interface (the default),
 MUMPS's distributed Cholesky (its analysis on rank 0: Debian's MUMPS has no
-parallel ordering) and CHOLMOD on every rank (PCREDUNDANT); then the 3D
+parallel ordering) and CHOLMOD of the whole A on every rank (PCREDUNDANT); then the 3D
 silo (``cases/silo_3d.toml`` at mesh.h = H, 0.19 by default: 53 370
-tetrahedra) serially and on two ranks with the defaults, once (about 25
-min).  Every 2D configuration runs ``--repeats`` times, interleaved, and the
+tetrahedra) serially and on two ranks with the default and MUMPS, once
+(about 35 min).  Every 2D configuration runs ``--repeats`` times, interleaved, and the
 medians are reported: the whole run's wall time (the process, from the
 outside), its assembly (mesh, distribution, local assembly, elimination),
 set-up (factorisation, solver), solve and the rest (start-up, fields,
@@ -36,10 +37,11 @@ MPI_ENV = {"OMPI_ALLOW_RUN_AS_ROOT": "1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1"}
 PARTS = ("assembly_mesh", "assembly_distribution", "assembly_cells", "assembly_system")
 CONFIGURATIONS = [  # (name, ranks, options)
     ("serial, CHOLMOD (default)", 1, []),
-    ("2 ranks, MUMPS distributed (default)", 2, []),
+    ("2 ranks, CHOLMOD on each subdomain (default)", 2, []),
+    ("2 ranks, MUMPS distributed", 2, ["-petgran_A_pc_type", "cholesky"]),
     ("2 ranks, CHOLMOD on each rank", 2, ["-petgran_A_pc_type", "redundant"]),
 ]
-THREE_D = CONFIGURATIONS[:2]        # (each rank's whole 3D factor would not be a fair third)
+THREE_D = CONFIGURATIONS[:3]        # (each rank's whole 3D factor would not be a fair fourth)
 
 
 def mpi_traffic(prefix, ranks):

@@ -92,6 +92,34 @@ def test_the_partition_is_the_same_on_every_distribution():
     assert all_ranks_agree(all(np.array_equal(p, partitions[0]) for p in partitions))
 
 
+def test_the_subdomain_solver_is_a_direct_solve_on_each_ranks_part():
+    """The multi-rank velocity solver (petgran/linalg/subdomains.py): A⁻¹b to
+    rounding; its interface is the dofs two ranks' cells share, and each
+    rank factors its own part (with that interface), not the whole A."""
+    from petgran.linalg.subdomains import subdomain_inverse
+    from petgran.problems.creeping import distribute_case
+    case = cases.load(CASES / "silo_creeping.toml", ["mesh.vertices=2000"])
+    _, numbering, system = distribute_case(case, WORLD)
+    A, mpi = system.A, WORLD.tompi4py()
+    inverse = subdomain_inverse(A, system.ghosts)
+    context = inverse.getPythonContext()
+    x, b = A.createVecs()
+    x.setRandom()
+    A.mult(x, b)
+    y = x.duplicate()
+    inverse.mult(b, y)
+    y.axpy(-1.0, x)
+    assert y.norm(PETSc.NormType.INFINITY) < 1e-10 * x.norm(PETSc.NormType.INFINITY)
+    shared = np.unique(np.concatenate(mpi.allgather(system.ghosts)))
+    assert context.interface_size == len(shared) > 0
+    n = numbering.sizes("velocity")[1]
+    assert all_ranks_agree(context.factor.n < 0.6 * n)
+    assert mpi.allreduce(len(context.interior)) + context.interface_size == n
+    for obj in (inverse, x, b, y):
+        obj.destroy()
+    system.destroy()
+
+
 def test_run_case_writes_once_with_the_parallel_statistics(tmp_path):
     from petgran.run import run_case
     mpi = WORLD.tompi4py()
@@ -126,13 +154,14 @@ def test_parallel_silo_matches_serial(petsc_options):
     assert relative_difference(parallel, serial) < 1e-2
 
 
-@pytest.mark.parametrize("choice", [{}, {"petgran_A_pc_type": "redundant"},
+@pytest.mark.parametrize("choice", [{}, {"petgran_A_pc_type": "cholesky"}, {"petgran_A_pc_type": "redundant"},
                                     {"petgran_A_pc_type": "redundant", "petgran_A_redundant_pc_type": "lu"},
                                     {"petgran_A_ksp_type": "cg", "petgran_A_pc_type": "gamg"}])
 def test_two_rank_velocity_solvers_from_the_command_line(choice):
-    """The multi-rank default (MUMPS's distributed Cholesky), CHOLMOD of the
-    whole A on every rank, a user's inner LU (CHOLMOD has none: PETSc's) and
-    CG + GAMG (the rigid-body modes its near-null space) all solve."""
+    """The multi-rank default (CHOLMOD on each rank's subdomain, a dense
+    interface), MUMPS's distributed Cholesky, CHOLMOD of the whole A on
+    every rank, a user's inner LU (CHOLMOD has none: PETSc's) and CG + GAMG
+    (the rigid-body modes its near-null space) all solve."""
     case = poiseuille("rheology.bi=0.3", h=1 / 8)
     serial = solve_creeping(case, comm=PETSc.COMM_SELF)
     guard = OptionsGuard()
@@ -140,7 +169,7 @@ def test_two_rank_velocity_solvers_from_the_command_line(choice):
         guard.set(name, value)
     parallel = solve_creeping(case, comm=WORLD)
     guard.restore()
-    assert parallel.statistics["pc_type"] == choice.get("petgran_A_pc_type", "cholesky")
+    assert parallel.statistics["pc_type"] == choice.get("petgran_A_pc_type", "subdomain_cholesky")
     assert relative_difference(parallel, serial) <= SOLVER_TOLERANCE
 
 

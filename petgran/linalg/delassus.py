@@ -3,16 +3,19 @@
 W is dense and never assembled: it is a PETSc MatShell whose ``mult`` does
 one transposed product, one KSP solve and one product.  The KSP has the
 options prefix ``petgran_A_``: a Cholesky factorisation made once by
-default (CHOLMOD serial, MUMPS's distributed one on more ranks: no rank holds
-the whole factor), any KSP/PC from the command line (``-petgran_A_pc_type
-redundant`` for CHOLMOD of the whole A on every rank, ``-petgran_A_ksp_type
-cg -petgran_A_pc_type hypre`` for CG + BoomerAMG, ``-petgran_A_pc_type gamg``
-for CG + GAMG; both AMGs get the rigid-body modes as A's near-null space).
+default (CHOLMOD serial; on more ranks CHOLMOD on each rank's subdomain with
+a dense interface, :mod:`.subdomains`: no rank holds the whole factor), any
+KSP/PC from the command line (``-petgran_A_pc_type cholesky`` for MUMPS's
+distributed Cholesky, ``-petgran_A_pc_type redundant`` for CHOLMOD of the
+whole A on every rank, ``-petgran_A_ksp_type cg -petgran_A_pc_type hypre``
+for CG + BoomerAMG, ``-petgran_A_pc_type gamg`` for CG + GAMG; both AMGs get
+the rigid-body modes as A's near-null space).
 """
 from petsc4py import PETSc
 
 from .. import options
 from ..errors import ConvergenceError
+from .subdomains import subdomain_inverse
 
 PREFIX = "petgran_A_"
 DEFAULT_RTOL = 1e-10
@@ -36,23 +39,33 @@ REDUNDANT_CHOLMOD = {"redundant_pc_type": "cholesky", "redundant_pc_factor_mat_s
 NEAR_NULL_SPACE_PCS = (PETSc.PC.Type.GAMG, PETSc.PC.Type.HYPRE)
 
 
-def velocity_solver(A, coordinates=None):
+def velocity_solver(A, coordinates=None, ghosts=None):
     """KSP for A u = f: a Cholesky factorisation made once and reused by every
-    Delassus product (CHOLMOD serial, bench/linear_solvers.md), any KSP/PC
-    from the command line; the code defaults are merged under the prefix
-    only while the KSP reads its options.  ``coordinates``: a callable
-    returning a velocity Vec (block size d) of each dof's node coordinate
-    along the dof's component, called only for an algebraic multigrid: the
-    rigid-body modes made from it are A's near-null space (the translations
-    and rotations: zero strain rate)."""
+    Delassus product (CHOLMOD serial, CHOLMOD on each rank's subdomain on
+    more: bench/linear_solvers.md, bench/parallel/notes.md), any KSP/PC from
+    the command line; the code defaults are merged under the prefix only
+    while the KSP reads its options.  ``ghosts``: the global indices of this
+    rank's velocity dofs that another rank owns (the subdomains' interface;
+    without them MUMPS is the default on more than one rank).
+    ``coordinates``: a callable returning a velocity Vec (block size d) of
+    each dof's node coordinate along the dof's component, called only for
+    an algebraic multigrid: the rigid-body modes made from it are A's
+    near-null space (the translations and rotations: zero strain rate)."""
     ksp = PETSc.KSP().create(comm=A.getComm())
-    ksp.setOperators(A)
     ksp.setOptionsPrefix(PREFIX)
     ksp.setType(PETSc.KSP.Type.PREONLY)
     size = A.getComm().getSize()
     defaults = {PREFIX + name: value for name, value in BOOMERAMG.items()}
-    ksp.getPC().setType(PETSc.PC.Type.CHOLESKY)
     given = PETSc.Options()
+    if size > 1 and ghosts is not None and not any(
+            given.hasName(PREFIX + name) for name in ("pc_type", "pc_factor_mat_solver_type")):
+        inverse = subdomain_inverse(A, ghosts)       # PCMAT applies it: A⁻¹ x
+        ksp.setOperators(A, inverse)
+        inverse.destroy()
+        ksp.getPC().setType(PETSc.PC.Type.MAT)
+    else:
+        ksp.setOperators(A)
+        ksp.getPC().setType(PETSc.PC.Type.CHOLESKY)
     # CHOLMOD for a redundant inner Cholesky unless named otherwise (it has no LU)
     if given.getString(PREFIX + "pc_type", "") == "redundant" and \
             given.getString(PREFIX + "redundant_pc_type", "cholesky") == "cholesky":
@@ -77,6 +90,13 @@ def velocity_solver(A, coordinates=None):
             modes.destroy(), vec.destroy()
         ksp.setUp()                  # the factorisation (PCREDUNDANT reads its inner options here)
     return ksp
+
+
+def pc_name(ksp):
+    """The velocity KSP's preconditioner for the statistics: PETSc's name,
+    "subdomain_cholesky" for the multi-rank default (a PCMAT of it)."""
+    kind = ksp.getPC().getType()
+    return "subdomain_cholesky" if kind == PETSc.PC.Type.MAT else kind
 
 
 def solve(ksp, rhs, sol):
@@ -122,7 +142,7 @@ def delassus_operator(H, ksp):
     return W, context
 
 
-def stiffened_delassus(A, H, coordinates, xi, sigma):
+def stiffened_delassus(A, H, coordinates, ghosts, xi, sigma):
     """V = H B⁻¹ Hᵀ with B = A + Hᵀ(Ξ/σ)H (ξ: a stress Vec of the ξ_q per
     component), a MatShell over a second factorisation made once: by
     Woodbury, (W + σΞ⁻¹)⁻¹ = (Ξ − ΞVΞ/σ)/σ, ADMM's λ-step for any A
@@ -136,6 +156,6 @@ def stiffened_delassus(A, H, coordinates, xi, sigma):
     B.axpy(1.0 / sigma, HtXH, structure=PETSc.Mat.Structure.DIFFERENT_NONZERO_PATTERN)
     for mat in (scaled, HtXH):
         mat.destroy()
-    ksp = velocity_solver(B, coordinates)
+    ksp = velocity_solver(B, coordinates, ghosts)
     B.destroy()                  # the KSP keeps its reference
     return delassus_operator(H, ksp)

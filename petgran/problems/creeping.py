@@ -20,7 +20,7 @@ from petsc4py import PETSc
 from .. import meshes, options
 from ..errors import InputError
 from ..fem import assembly, dirichlet, reference
-from ..linalg.delassus import delassus_operator, solve, stiffened_delassus, velocity_solver
+from ..linalg.delassus import delassus_operator, pc_name, solve, stiffened_delassus, velocity_solver
 from ..linalg.numbering import Numbering
 from ..linalg.partition import distribute
 from ..rheology import kernels
@@ -92,6 +92,7 @@ class DistributedSystem:
     k: PETSc.Vec
     weights: np.ndarray
     dirichlet: tuple
+    ghosts: np.ndarray           # global indices of this rank's velocity dofs another rank owns
 
     def destroy(self):
         for obj in (self.A, self.H, self.l, self.k):
@@ -162,7 +163,8 @@ def distribute_case(case, comm=None, timings=None, inverse_dt=0.0):
     owned_weights = weights.array.copy()
     weights.destroy()
     stage("system")
-    return disc, numbering, DistributedSystem(A, H, l, k, owned_weights, fixed)
+    ghosts = numbering.velocity[~numbering.velocity_owned]
+    return disc, numbering, DistributedSystem(A, H, l, k, owned_weights, fixed, ghosts)
 
 
 def _labelled(rows, columns):
@@ -203,11 +205,12 @@ class CreepingProblem:
         else:
             self._distribute(disc, system, rheology, scale, numbering)
             coordinates = partial(dof_coordinates, disc, numbering)    # (for an AMG only)
-            self.ksp = velocity_solver(self.A, coordinates)
+            self.ksp = velocity_solver(self.A, coordinates, system.ghosts)
             self.W, self.delassus = delassus_operator(self.H, self.ksp)
             self.tao, self.inner = inner_solver(self.W, self.law, self.comm, fold=False,
                                                 stiffened=partial(stiffened_delassus, self.A, self.H,
-                                                                  coordinates) if stiffened else None)
+                                                                  coordinates, system.ghosts)
+                                                if stiffened else None)
             self.cadoux = CadouxSolver(self.W, self.law, self.tao, self.inner,
                                        self.numbering.vector(self._no_stress(), "stress"))
             self.test = self.cadoux.test
@@ -272,7 +275,7 @@ class CreepingProblem:
                           inner_fold_iterations=inner.fold_iterations, inner_fold_reason=inner.fold_reason,
                           delassus_products=self._counts()[0] - products,
                           ksp_iterations=ksp_its + self._counts()[1] - ksp_before,
-                          ksp_type=ksp.getType(), pc_type=ksp.getPC().getType(), ranks=self.comm.getSize(),
+                          ksp_type=ksp.getType(), pc_type=pc_name(ksp), ranks=self.comm.getSize(),
                           seconds=time.perf_counter() - start)
         return velocity, stress, strain, statistics
 

@@ -58,7 +58,7 @@ def _point_scale(disc, eta, numbering):
 
 def _free_speed(system):
     """‖A⁻¹l‖∞: the speed of the load without any stress."""
-    ksp = velocity_solver(system.A)
+    ksp = velocity_solver(system.A, ghosts=system.ghosts)
     u = system.A.createVecs()[0]
     try:
         solve(ksp, system.l, u)
