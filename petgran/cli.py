@@ -11,6 +11,7 @@ named at the end, with the closest petgran option.
 import os
 import signal
 import sys
+import threading
 import time
 
 from .errors import ConvergenceError, InputError
@@ -71,13 +72,26 @@ def _parse(argv):
     return case_path, sets, out, petsc_args, flags
 
 
-def _interrupted(signum, frame):
+STOPS = {signal.SIGINT, signal.SIGTERM}
+
+
+def _interrupted(signum):
     """Ctrl-C or SIGTERM: one line, the staging removed, no PETSc teardown
     (an exception unwinding through PETSc's Python callbacks ends in a SEGV)."""
     from .io import output
     output.discard_staging()
     _say("interrupted", f"{signal.Signals(signum).name}; nothing written")
     os._exit(128 + signum)
+
+
+def _watch_for_stops():
+    """Ctrl-C and SIGTERM taken by a thread of their own: blocked in every
+    other thread (those MPI and PETSc start later inherit the mask, and
+    PETSc's own handlers never see them), so a rank waiting in an MPI call
+    for a peer that has stopped still stops at once (under mpiexec,
+    mpiexec's SIGKILL a second later ended such a rank without a word)."""
+    signal.pthread_sigmask(signal.SIG_BLOCK, STOPS)
+    threading.Thread(target=lambda: _interrupted(signal.sigwait(STOPS)), daemon=True).start()
 
 
 def _print(text):
@@ -100,8 +114,7 @@ def main(argv=None):
                "the inner solver any TAO option under -petgran_inner_tao_, "
                "the primal-dual interior point's LU any KSP/PC option under -petgran_pd_")
         return 0
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, _interrupted)
+    _watch_for_stops()
     try:
         if argv[0] != "run":
             raise InputError(f"unknown command {argv[0]!r} (commands: run, options; see petgran --help)")
@@ -118,8 +131,6 @@ def main(argv=None):
     import petsc4py
     user_options = cases.solver_options(case) + petsc_args
     petsc4py.init([sys.argv[0], *user_options])
-    for signum in (signal.SIGINT, signal.SIGTERM):     # again: PETSc's initialisation installs its own
-        signal.signal(signum, _interrupted)
     from petsc4py import PETSc
     if PETSc.Options().hasName("help"):
         status = _help(case)
