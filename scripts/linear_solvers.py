@@ -4,13 +4,16 @@ each Table 2 mesh and on the 3D silo, once per linear solver, serial and
 under mpiexec -n 2.
 
     python scripts/linear_solvers.py --out bench [--meshes 1 2 3 4] [--three-d-h 0.25 ...]
-                                     [--ranks 1 2] [--tol 1e-2]
+                                     [--ranks 1 2] [--tol 1e-2] [--solvers NAME ...] [--merge OLD.json]
 
 Every run is its own ``petgran run`` process (one after the other, same
 machine); its summary.json gives the set-up (PETSc copies of A and H, the
 factorisation or AMG set-up, the inner solver's set-up), the solve, the
 Delassus products and the KSP iterations.  Writes OUT/linear_solvers.md and
-OUT/linear_solvers.json.  A run that fails or passes --timeout is a row
+OUT/linear_solvers.json; --solvers runs only those named; --merge keeps an
+earlier run's rows of the meshes and solvers not run now (``--ranks 2
+--solvers ... --merge bench/linear_solvers.json``: those rows anew, the
+others as they were; rows of solvers no longer listed are dropped).  A run that fails or passes --timeout is a row
 with its reason, not a number.
 """
 import argparse
@@ -114,23 +117,40 @@ def main():
     parser.add_argument("--ranks", type=int, nargs="*", default=[1, 2], choices=(1, 2))
     parser.add_argument("--tol", type=float, default=1e-2, help="FB tolerance (max over points)")
     parser.add_argument("--timeout", type=float, default=900.0, help="seconds of one run before it is a failure")
+    parser.add_argument("--solvers", nargs="*", choices=tuple(SOLVERS), default=tuple(SOLVERS), metavar="NAME",
+                        help="the solvers to run, by their names in SOLVERS (default: all)")
+    parser.add_argument("--merge", help="an earlier linear_solvers.json: its rows of what is not run now are kept")
     args = parser.parse_args()
-    os.makedirs(args.out, exist_ok=True)
-    invocation = " ".join(sys.argv[1:])
+    chosen = [name for name in SOLVERS if name in args.solvers and SOLVERS[name][0] in args.ranks]
     meshes = [(str(n), "cases/silo_creeping.toml", f"mesh.vertices={MESHES[n - 1]}") for n in args.meshes]
     meshes += [(f"3D h {h:g}", "cases/silo_3d.toml", f"mesh.h={h}") for h in args.three_d_h]
-    rows = []
+    kept = []
+    if args.merge:
+        with open(args.merge) as handle:
+            run_now = {(label, name) for label, _, _ in meshes for name in chosen}
+            kept = [r for r in json.load(handle)["rows"]
+                    if r["solver"] in SOLVERS and (r["mesh"], r["solver"]) not in run_now]
+    os.makedirs(args.out, exist_ok=True)
+    invocation = " ".join(sys.argv[1:])
+    rows = list(kept)
     for label, case, setting in meshes:
-        for name, (ranks, settings) in SOLVERS.items():
-            if ranks not in args.ranks:
-                continue
+        for name in chosen:
+            ranks, settings = SOLVERS[name]
             summary, failure = run(case, setting, ranks, settings, args.tol, args.timeout)
             rows.append(row_of(label, name, ranks, summary, failure))
             r = rows[-1]
             print(f"mesh {label}, {name}: " + (r["status"] if r["status"] != "ok" else
                   f"set-up {r['timings']['setup']:.3g} s, solve {r['timings']['solve']:.3g} s, "
                   f"{r['products']} products"), flush=True)
+            rows.sort(key=_order)
             write(args.out, args.tol, rows, invocation)
+
+
+def _order(row):
+    """Ranks, then the 2D meshes by number, the 3D ones coarse to fine, then SOLVERS' order."""
+    mesh = row["mesh"]
+    place = (1, -float(mesh.split()[-1])) if mesh.startswith("3D") else (0, float(mesh))
+    return row["ranks"], place, list(SOLVERS).index(row["solver"])
 
 
 if __name__ == "__main__":

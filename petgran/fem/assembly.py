@@ -59,17 +59,21 @@ def _element_gram(basis, terms):
     """
     terms = [(f, c) for f, c in terms if np.any(c != 0.0)]
     shape = basis.dx.shape                                   # (n_el, n_qp)
-    parts = [[np.reshape(f(field[0]), (-1, *shape)) for f, _ in terms] for field in basis.basis]
-    fields = [np.concatenate(p) for p in parts]              # (components, n_el, n_qp) each
-    weights = np.concatenate([np.broadcast_to(c * basis.dx, (len(p), *shape))
-                              for p, (_, c) in zip(parts[0], terms)])
+    fields, counts = [], None                                # (components, n_el, n_qp) each
+    for field in basis.basis:
+        parts = [np.reshape(f(field[0]), (-1, *shape)) for f, _ in terms]
+        counts = counts or [len(p) for p in parts]
+        fields.append(np.concatenate(parts))
+        del parts                                            # (the memory: one function's at a time)
+    weights = np.concatenate([np.broadcast_to(c * basis.dx, (k, *shape)) for k, (_, c) in zip(counts, terms)])
     n = len(fields)
     local = np.empty((shape[0], n, n))
     for i in range(n):
         weighted = weights * fields[i]
         for j in range(i, n):
             local[:, i, j] = local[:, j, i] = np.einsum("ceq,ceq->e", weighted, fields[j])
-    dofs = basis.element_dofs.T                              # (n_el, n)
+    del fields, weights, weighted
+    dofs = basis.element_dofs.T.astype(np.int32 if basis.N < 2 ** 31 else np.int64)  # (n_el, n)
     rows = np.broadcast_to(dofs[:, :, None], local.shape)
     cols = np.broadcast_to(dofs[:, None, :], local.shape)
     return sp.coo_matrix((local.ravel(), (rows.ravel(), cols.ravel())), shape=(basis.N, basis.N)).tocsr()

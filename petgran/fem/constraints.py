@@ -60,8 +60,10 @@ def constraint_operator(mesh, pair):
         b_local[:, i] = alpha[0] * weighted[:, 0]
         for p in range(1, len(alpha)):
             b_local[:, i] += alpha[p] * weighted[:, p]
+    del strain, weighted                                      # (the memory: H is built from b_local)
     element_dofs = strain_basis.element_dofs.T                # (n_el, n_v)
     n_el, n_s, s, n_v = b_local.shape
+    n_dofs = strain_basis.N
 
     if pair.discontinuous:
         cpoints, cweights = get_quadrature(reference_cell(d), pair.constraint_rule_order)
@@ -69,19 +71,23 @@ def constraint_operator(mesh, pair):
         if r.shape[0] != r.shape[1]:
             raise NotImplementedError("constraint rule and stress space differ in size")
         h_local = np.einsum("iq,eicn->eqcn", np.linalg.inv(r), b_local)   # R^{-T} B_e
+        del b_local
         cbasis = (strain_basis if pair.constraint_rule_order == pair.strain_rule_order
                   else Basis(mesh, velocity, quadrature=(cpoints, cweights)))
         coords = np.moveaxis(np.asarray(cbasis.global_coordinates()), 0, -1).reshape(-1, d)
         weights = cbasis.dx.reshape(-1)
+        del cbasis, strain_basis
         elements = np.repeat(np.arange(n_el), n_s)
         # each row (point, component) is one element's: CSR with its dofs sorted, no duplicates
         order = np.argsort(element_dofs, axis=1)
         values = np.take_along_axis(h_local, order[:, None, None, :], axis=3)
-        columns = np.broadcast_to(np.take_along_axis(element_dofs, order, axis=1)[:, None, None, :],
+        del h_local
+        index = np.int32 if n_el * n_s * s * n_v < 2 ** 31 else np.int64
+        columns = np.broadcast_to(np.take_along_axis(element_dofs, order, axis=1).astype(index)[:, None, None, :],
                                   values.shape)
         n_rows = n_el * n_s * s
-        H = sp.csr_matrix((values.ravel(), columns.ravel(), np.arange(0, n_rows * n_v + 1, n_v)),
-                          shape=(n_rows, strain_basis.N))
+        H = sp.csr_matrix((values.ravel(), columns.ravel(), np.arange(0, n_rows * n_v + 1, n_v, dtype=index)),
+                          shape=(n_rows, n_dofs))
         H.has_sorted_indices = True
     else:                                 # a vertex's rows sum over its elements
         rows = mesh.t.T[:, :, None, None] * s + np.arange(s)[None, None, :, None]
@@ -92,6 +98,6 @@ def constraint_operator(mesh, pair):
         cols = np.broadcast_to(element_dofs[:, None, None, :], b_local.shape)
         rows = np.broadcast_to(rows, b_local.shape)
         H = sp.coo_matrix((b_local.ravel(), (rows.ravel(), cols.ravel())),
-                          shape=(mesh.p.shape[1] * s, strain_basis.N)).tocsr()
+                          shape=(mesh.p.shape[1] * s, n_dofs)).tocsr()
     H.eliminate_zeros()
     return H, coords, weights, elements

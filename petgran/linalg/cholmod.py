@@ -14,6 +14,7 @@ import ctypes
 import ctypes.util
 
 import numpy as np
+import scipy.sparse as sp
 
 from ..errors import ConvergenceError, InputError
 
@@ -90,8 +91,8 @@ def _array(pointer, ctype, n):
 
 
 class Factor:
-    """P M Pᵀ = L Lᵀ of a sparse SPD matrix M (scipy; its upper triangle is
-    read), supernodal, made once.  ``last``: the number of trailing unknowns
+    """P M Pᵀ = L Lᵀ of a sparse SPD matrix M (scipy; one triangle is read),
+    supernodal, made once.  ``last``: the number of trailing unknowns
     kept last, in their order (P is CHOLMOD's fill-reducing ordering on the
     others); :meth:`trailing` is then L's dense block over them.
     :meth:`forward` is L⁻¹ P b, :meth:`backward` Pᵀ L⁻ᵀ b, for a vector or
@@ -105,7 +106,8 @@ class Factor:
         self._check_layout()
         self._set("supernodal", _SUPERNODAL)
         self.n, self.last = matrix.shape[0], last
-        csc = matrix.tocsc()
+        csr = matrix.tocsr()          # symmetric: its CSR arrays are its CSC ones, no copy
+        csc = sp.csc_matrix((csr.data, csr.indices, csr.indptr), shape=csr.shape, copy=False)
         lead = self.n - last
         perm = None
         if last:
@@ -208,7 +210,8 @@ class _wrapped:
     for the duration of a with block: the arrays stay referenced."""
 
     def __init__(self, csc):
-        self.indptr, self.indices = csc.indptr.astype(np.int32), csc.indices.astype(np.int32)
+        self.indptr = csc.indptr.astype(np.int32, copy=False)
+        self.indices = csc.indices.astype(np.int32, copy=False)
         self.data = np.ascontiguousarray(csc.data, dtype=np.float64)
         n = csc.shape[0]
         self.matrix = _Sparse(nrow=n, ncol=n, nzmax=len(self.data), p=self.indptr.ctypes.data,

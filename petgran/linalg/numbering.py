@@ -137,24 +137,32 @@ class Numbering:
         """Send the entries (rows[i], columns[0][i], ...) whose global row another
         rank owns to it; returns this rank's entries (its own and those received)."""
         ranges = self.ranges(kind)
-        owner = np.searchsorted(ranges, rows, side="right") - 1
         rank, size = self.comm.getRank(), self.comm.getSize()
         if size == 1:
             return (rows, *columns)
+        owner = np.searchsorted(ranges, rows, side="right") - 1
         mine = owner == rank
         outgoing = [[] if r == rank else [a[owner == r] for a in (rows, *columns)] for r in range(size)]
-        incoming = self.comm.tompi4py().alltoall(outgoing)
-        parts = [[a[mine] for a in (rows, *columns)]] + [part for part in incoming if part]
-        return tuple(np.concatenate([p[i] for p in parts]) for i in range(1 + len(columns)))
+        del owner
+        incoming = [part for part in self.comm.tompi4py().alltoall(outgoing) if part]
+        del outgoing
+        # (one copy of this rank's own entries, the bulk: no second one by concatenating)
+        return tuple(np.concatenate([a[mine]] + [p[i] for p in incoming]) if incoming else a[mine]
+                     for i, a in enumerate((rows, *columns)))
 
     def matrix(self, local, rows, cols):
         """The distributed AIJ sum over the ranks of their local matrices
         (scipy, local numbering); ``rows``, ``cols``: "velocity" or "stress"."""
         coo = local.tocoo()
-        r, c, v = self.to_owners(rows, self.indices(rows)[coo.row], self.indices(cols)[coo.col], coo.data)
         (n_local, n), start = self.sizes(rows), self.ranges(rows)[self.comm.getRank()]
         m_local, m = self.sizes(cols)
-        csr = sp.csr_matrix((v, (r - start, c)), shape=(n_local, m))
+        index = PETSc.IntType                 # (the global sizes are checked to fit it)
+        r, c, v = self.to_owners(rows, self.indices(rows).astype(index)[coo.row],
+                                 self.indices(cols).astype(index)[coo.col], coo.data)
+        del coo
+        r -= index(start)
+        csr = sp.csr_matrix((v, (r, c)), shape=(n_local, m))
+        del r, c, v
         csr.sum_duplicates()            # (and sorts each row's columns, as PETSc wants)
         _check_size(csr.nnz, "nonzeros on one rank")
         wrapper = PETSc.Mat().createAIJWithArrays(

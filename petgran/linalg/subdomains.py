@@ -72,11 +72,12 @@ class SubdomainCholesky:
         del indptr, columns, values, rows, slot, on_gamma, interior_rows, keep
         local = self._local_matrix(A, start + self.interior, touched)      # (collective)
         if len(self.interior):
-            self.factor = Factor(local, last=len(touched), what="velocity matrix of this rank's subdomain")
-            self.trailing = self.factor.trailing()
             n_i = len(self.interior)
-            schur[np.ix_(self.k_slots, self.k_slots)] += (self.trailing @ self.trailing.T
-                                                          - local[n_i:, n_i:].toarray())
+            schur[np.ix_(self.k_slots, self.k_slots)] -= local[n_i:, n_i:].toarray()
+            self.factor = Factor(local, last=len(touched), what="velocity matrix of this rank's subdomain")
+            del local
+            self.trailing = self.factor.trailing()
+            schur[np.ix_(self.k_slots, self.k_slots)] += self.trailing @ self.trailing.T
         comm.Allreduce(MPI.IN_PLACE, schur)
         self.schur = scipy.linalg.cho_factor(schur, lower=True, check_finite=False) if n_gamma else None
         self.comm = comm
