@@ -19,6 +19,7 @@ with its reason, not a number.
 import argparse
 import json
 import os
+import shlex
 import subprocess
 import sys
 import tempfile
@@ -131,7 +132,7 @@ def main():
             kept = [r for r in json.load(handle)["rows"]
                     if r["solver"] in SOLVERS and (r["mesh"], r["solver"]) not in run_now]
     os.makedirs(args.out, exist_ok=True)
-    invocation = " ".join(sys.argv[1:])
+    invocation = shlex.join(sys.argv[1:])
     rows = list(kept)
     for label, case, setting in meshes:
         for name in chosen:

@@ -12,6 +12,7 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from conftest import CASES, OptionsGuard, poiseuille
+from petgran.errors import ConvergenceError
 from petgran.fem import postprocess
 from petgran.io import case as cases
 from petgran.linalg.partition import distribute
@@ -95,7 +96,8 @@ def test_the_partition_is_the_same_on_every_distribution():
 def test_the_subdomain_solver_is_a_direct_solve_on_each_ranks_part():
     """The multi-rank velocity solver (petgran/linalg/subdomains.py): A⁻¹b to
     rounding; its interface is the dofs two ranks' cells share, and each
-    rank factors its own part (with that interface), not the whole A."""
+    rank factors its own part (with that interface), not the whole A; an
+    indefinite A stops every rank with the reason."""
     from petgran.linalg.subdomains import subdomain_inverse
     from petgran.problems.creeping import distribute_case
     case = cases.load(CASES / "silo_creeping.toml", ["mesh.vertices=2000"])
@@ -115,6 +117,9 @@ def test_the_subdomain_solver_is_a_direct_solve_on_each_ranks_part():
     n = numbering.sizes("velocity")[1]
     assert all_ranks_agree(context.factor.n < 0.6 * n)
     assert mpi.allreduce(len(context.interior)) + context.interface_size == n
+    A.shift(-2.0 * A.getDiagonal().max()[1])       # indefinite: every rank's factor fails, none waits
+    with pytest.raises(ConvergenceError, match="not positive definite"):
+        subdomain_inverse(A, system.ghosts)
     for obj in (inverse, x, b, y):
         obj.destroy()
     system.destroy()

@@ -29,6 +29,7 @@ import scipy.sparse as sp
 from mpi4py import MPI
 from petsc4py import PETSc
 
+from ..errors import ConvergenceError
 from .cholmod import Factor
 
 
@@ -62,7 +63,8 @@ class SubdomainCholesky:
         slot = np.minimum(np.searchsorted(gamma, columns), max(n_gamma - 1, 0))
         on_gamma = gamma[slot] == columns if n_gamma else np.zeros(len(columns), dtype=bool)
         interior_rows = ~mine[rows]
-        if np.any(interior_rows & ~on_gamma & ((columns < start) | (columns >= end))):
+        apart = not np.any(interior_rows & ~on_gamma & ((columns < start) | (columns >= end)))
+        if not comm.allreduce(apart, op=MPI.LAND):
             raise ValueError("the shared dofs given do not separate the ranks' rows")
         touched = np.unique(columns[interior_rows & on_gamma])            # K_r, global
         self.k_slots = np.searchsorted(gamma, touched)
@@ -71,13 +73,20 @@ class SubdomainCholesky:
         np.add.at(schur, (self.own_slots[np.searchsorted(self.own_gamma, rows[keep])], slot[keep]), values[keep])
         del indptr, columns, values, rows, slot, on_gamma, interior_rows, keep
         local = self._local_matrix(A, start + self.interior, touched)      # (collective)
+        failure = None
         if len(self.interior):
             n_i = len(self.interior)
             schur[np.ix_(self.k_slots, self.k_slots)] -= local[n_i:, n_i:].toarray()
-            self.factor = Factor(local, last=len(touched), what="velocity matrix of this rank's subdomain")
+            try:
+                self.factor = Factor(local, last=len(touched), what="velocity matrix of this rank's subdomain")
+                self.trailing = self.factor.trailing()
+                schur[np.ix_(self.k_slots, self.k_slots)] += self.trailing @ self.trailing.T
+            except (ConvergenceError, MemoryError) as err:
+                failure = f"rank {comm.rank}: {err}"
             del local
-            self.trailing = self.factor.trailing()
-            schur[np.ix_(self.k_slots, self.k_slots)] += self.trailing @ self.trailing.T
+        failures = [f for f in comm.allgather(failure) if f]       # (every rank raises, none waits)
+        if failures:
+            raise ConvergenceError(failures[0])
         comm.Allreduce(MPI.IN_PLACE, schur)
         self.schur = scipy.linalg.cho_factor(schur, lower=True, check_finite=False) if n_gamma else None
         self.comm = comm
