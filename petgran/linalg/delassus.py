@@ -28,8 +28,9 @@ NATURAL = "natural"
 # iterations of hypre's defaults (bench/README.md)
 BOOMERAMG = {"pc_hypre_boomeramg_strong_threshold": "0.5", "pc_hypre_boomeramg_coarsen_type": "HMIS",
              "pc_hypre_boomeramg_interp_type": "ext+i", "pc_hypre_boomeramg_nodal_coarsen": "1"}
-# -petgran_A_pc_type redundant: CHOLMOD on every rank (about as fast as MUMPS on
-# two ranks, bench/parallel/notes.md, but each rank holds the whole factor)
+# -petgran_A_pc_type redundant: CHOLMOD of the whole A on every rank (a little
+# faster than MUMPS on two ranks, bench/parallel/notes.md, but each rank holds
+# the whole factor)
 REDUNDANT_CHOLMOD = {"redundant_pc_type": "cholesky", "redundant_pc_factor_mat_solver_type": "cholmod",
                      "redundant_pc_factor_mat_ordering_type": NATURAL}
 
