@@ -125,6 +125,18 @@ def test_the_subdomain_solver_is_a_direct_solve_on_each_ranks_part():
     system.destroy()
 
 
+def test_past_the_largest_interface_the_default_is_mumps(monkeypatch):
+    """An interface past subdomains.MAX_INTERFACE (here 10 dofs) is not made
+    dense: the two-rank default falls back to MUMPS, the same velocity."""
+    from petgran.linalg import subdomains
+    case = poiseuille("rheology.bi=0.3", h=1 / 8)
+    serial = solve_creeping(case, comm=PETSc.COMM_SELF)
+    monkeypatch.setattr(subdomains, "MAX_INTERFACE", 10)
+    parallel = solve_creeping(case, comm=WORLD)
+    assert parallel.statistics["pc_type"] == "cholesky"
+    assert relative_difference(parallel, serial) <= SOLVER_TOLERANCE
+
+
 def test_run_case_writes_once_with_the_parallel_statistics(tmp_path):
     from petgran.run import run_case
     mpi = WORLD.tompi4py()

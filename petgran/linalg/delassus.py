@@ -15,7 +15,7 @@ from petsc4py import PETSc
 
 from .. import options
 from ..errors import ConvergenceError
-from .subdomains import subdomain_inverse
+from .subdomains import InterfaceTooLarge, subdomain_inverse
 
 PREFIX = "petgran_A_"
 DEFAULT_RTOL = 1e-10
@@ -47,7 +47,8 @@ def velocity_solver(A, coordinates=None, ghosts=None):
     the command line; the code defaults are merged under the prefix only
     while the KSP reads its options.  ``ghosts``: the global indices of this
     rank's velocity dofs that another rank owns (the subdomains' interface;
-    without them MUMPS is the default on more than one rank).
+    without them, or past an interface of ``subdomains.MAX_INTERFACE``
+    dofs, MUMPS is the default on more than one rank).
     ``coordinates``: a callable returning a velocity Vec (block size d) of
     each dof's node coordinate along the dof's component, called only for
     an algebraic multigrid: the rigid-body modes made from it are A's
@@ -58,9 +59,14 @@ def velocity_solver(A, coordinates=None, ghosts=None):
     size = A.getComm().getSize()
     defaults = {PREFIX + name: value for name, value in BOOMERAMG.items()}
     given = PETSc.Options()
+    inverse = None
     if size > 1 and ghosts is not None and not any(
             given.hasName(PREFIX + name) for name in ("pc_type", "pc_factor_mat_solver_type")):
-        inverse = subdomain_inverse(A, ghosts)       # PCMAT applies it: A⁻¹ x
+        try:
+            inverse = subdomain_inverse(A, ghosts)       # PCMAT applies it: A⁻¹ x
+        except InterfaceTooLarge:                        # (on every rank): MUMPS's distributed factor
+            pass
+    if inverse is not None:
         ksp.setOperators(A, inverse)
         inverse.destroy()
         ksp.getPC().setType(PETSc.PC.Type.MAT)

@@ -32,6 +32,15 @@ from petsc4py import PETSc
 from ..errors import ConvergenceError
 from .cholmod import Factor
 
+# The largest interface made dense on every rank (|Γ|² doubles: 3.2 GB at
+# 20 000): past it the velocity solver is MUMPS's (bench/parallel/notes.md,
+# the projection; Mesh 4 on two ranks: 810, the 3D silo of 804 k dofs: 6387)
+MAX_INTERFACE = 20000
+
+
+class InterfaceTooLarge(Exception):
+    """The ranks' interface is past MAX_INTERFACE (raised on every rank)."""
+
 
 def subdomain_inverse(A, ghosts):
     """A⁻¹ as a MatPython (its factors made here): ``ghosts``, the global
@@ -56,6 +65,8 @@ class SubdomainCholesky:
         mine[shared[(shared >= start) & (shared < end)] - start] = True
         gamma = np.concatenate(comm.allgather(start + np.flatnonzero(mine)))    # (ascending: rank by rank)
         self.interface_size = n_gamma = len(gamma)
+        if n_gamma > MAX_INTERFACE:
+            raise InterfaceTooLarge(n_gamma)
         self.interior, self.own_gamma = np.flatnonzero(~mine), np.flatnonzero(mine)     # local rows
         self.own_slots = np.searchsorted(gamma, start + self.own_gamma)
         indptr, columns, values = A.getValuesCSR()
