@@ -32,10 +32,11 @@ from petsc4py import PETSc
 from ..errors import ConvergenceError
 from .cholmod import Factor
 
-# The largest interface made dense on every rank (|Γ|² doubles: 3.2 GB at
-# 20 000): past it the velocity solver is MUMPS's (bench/parallel/notes.md,
-# the projection; Mesh 4 on two ranks: 810, the 3D silo of 804 k dofs: 6387)
-MAX_INTERFACE = 20000
+# The largest interface made dense on every rank (|Γ|² doubles: 0.8 GB at
+# 10 000, and as many per product read): past it the velocity solver is
+# MUMPS's (bench/parallel/notes.md, the projection; Mesh 4 on two ranks: 810,
+# the 3D silo of 804 k dofs: 6387)
+MAX_INTERFACE = 10000
 
 
 class InterfaceTooLarge(Exception):
