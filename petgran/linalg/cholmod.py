@@ -117,14 +117,14 @@ class Factor:
             self._set("nmethods", 1)
             self._set("method0_ordering", _GIVEN)
             self._set("postorder", 0)
-        with _wrapped(csc) as a:
-            if perm is None:
-                self._factor = self._lib.cholmod_analyze(a, self._common)
-            else:
-                self._factor = self._lib.cholmod_analyze_p(a, perm.ctypes.data, None, 0, self._common)
-            if not self._factor:
-                raise MemoryError(f"CHOLMOD could not analyse the {what}")
-            ok = self._lib.cholmod_factorize(a, self._factor, self._common)
+        a = ctypes.byref(_sparse(csc))
+        if perm is None:
+            self._factor = self._lib.cholmod_analyze(a, self._common)
+        else:
+            self._factor = self._lib.cholmod_analyze_p(a, perm.ctypes.data, None, 0, self._common)
+        if not self._factor:
+            raise MemoryError(f"CHOLMOD could not analyse the {what}")
+        ok = self._lib.cholmod_factorize(a, self._factor, self._common)
         factor = self._factor.contents
         if not ok or factor.minor < self.n:
             raise ConvergenceError(f"CHOLMOD could not factor the {what}: not positive definite "
@@ -144,8 +144,7 @@ class Factor:
 
     def _ordering(self, lead):
         """CHOLMOD's fill-reducing permutation of ``lead`` (its symbolic analysis, then freed)."""
-        with _wrapped(lead) as a:
-            symbolic = self._lib.cholmod_analyze(a, self._common)
+        symbolic = self._lib.cholmod_analyze(ctypes.byref(_sparse(lead)), self._common)
         if not symbolic:
             raise MemoryError("CHOLMOD could not order the matrix")
         order = _array(symbolic.contents.Perm, ctypes.c_int, lead.shape[0]).copy()
@@ -205,22 +204,15 @@ class Factor:
     __del__ = free
 
 
-class _wrapped:
-    """A scipy CSC matrix as a cholmod_sparse (symmetric, its upper triangle)
-    for the duration of a with block: the arrays stay referenced."""
-
-    def __init__(self, csc):
-        self.indptr = csc.indptr.astype(np.int32, copy=False)
-        self.indices = csc.indices.astype(np.int32, copy=False)
-        self.data = np.ascontiguousarray(csc.data, dtype=np.float64)
-        n = csc.shape[0]
-        self.matrix = _Sparse(nrow=n, ncol=n, nzmax=len(self.data), p=self.indptr.ctypes.data,
-                              i=self.indices.ctypes.data, nz=None, x=self.data.ctypes.data, z=None,
-                              stype=1, itype=_INT, xtype=_REAL, dtype=_DOUBLE, sorted=int(csc.has_sorted_indices),
-                              packed=1)
-
-    def __enter__(self):
-        return ctypes.byref(self.matrix)
-
-    def __exit__(self, *exc):
-        return False
+def _sparse(csc):
+    """A scipy CSC matrix as a cholmod_sparse (symmetric, its upper triangle),
+    holding the arrays it points to."""
+    indptr = csc.indptr.astype(np.int32, copy=False)
+    indices = csc.indices.astype(np.int32, copy=False)
+    data = np.ascontiguousarray(csc.data, dtype=np.float64)
+    n = csc.shape[0]
+    matrix = _Sparse(nrow=n, ncol=n, nzmax=len(data), p=indptr.ctypes.data, i=indices.ctypes.data, nz=None,
+                     x=data.ctypes.data, z=None, stype=1, itype=_INT, xtype=_REAL, dtype=_DOUBLE,
+                     sorted=int(csc.has_sorted_indices), packed=1)
+    matrix.arrays = indptr, indices, data
+    return matrix
