@@ -10,7 +10,8 @@ from conftest import CASES, OptionsGuard
 from petgran.errors import ConvergenceError, InputError
 from petgran.io import case as cases
 from petgran.problems.creeping import solve_creeping
-from petgran.solvers.primal_dual import nesterov_todd, step_to_boundary
+from mpi4py import MPI
+from petgran.solvers.primal_dual import inside_step, nesterov_todd, step_to_boundary
 
 SILO = CASES / "silo_creeping.toml"
 # Mesh 1 from a cold start: 34 iterations to FB < 1e-6 on an Intel Xeon
@@ -59,6 +60,25 @@ def test_step_to_boundary_lands_on_the_cone_surface():
     assert np.allclose(edge[:, 0], np.linalg.norm(edge[:, 1:], axis=1), atol=1e-9)
     inside = x + 0.999 * np.where(hit, alpha, 1.0)[:, None] * d
     assert (inside[:, 0] >= np.linalg.norm(inside[:, 1:], axis=1)).all()
+
+
+def test_a_step_that_rounds_onto_the_cone_boundary_is_shortened():
+    """x one ulp inside L, moved along the cone's surface: in floating point
+    x + d lands on the boundary (det = 0), so the step is cut until the NT
+    scaling is finite, or to 0; a step well inside is kept whole."""
+    edge = np.array([[1.0, np.nextafter(1.0, 0.0)], [1.0, 0.5]])
+    along = np.array([[1.0, 1.0], [0.0, 0.0]])
+    assert edge[0, 0] + along[0, 0] - (edge[0, 1] + along[0, 1]) == 0.0      # rounds onto the boundary
+    positive, still = np.ones(2), np.zeros(2)
+    alpha = inside_step(1.0, [positive], [still], [edge], [along], MPI.COMM_SELF)
+    assert alpha < 1.0
+    if alpha > 0:
+        moved = edge + alpha * along
+        assert (moved[:, 0] > np.abs(moved[:, 1])).all()
+        assert np.isfinite(nesterov_todd(moved, moved)[2]).all()
+    assert inside_step(0.7, [positive], [still], [np.array([[1.0, 0.5]])], [np.array([[0.1, 0.2]])],
+                       MPI.COMM_SELF) == 0.7
+    assert inside_step(1.0, [positive], [-2 * positive], [], [], MPI.COMM_SELF) == 0.25   # 1 - 2α > 0
 
 
 def test_silo_mesh_1_reaches_fb_1e6_from_a_cold_start():

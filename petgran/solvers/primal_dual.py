@@ -25,7 +25,8 @@ MUMPS on several ranks; prefix ``petgran_pd_``), with iterative refinement
 on (35a) (K's conditioning grows like 1/τ at rigid points).  λ is not unique
 where W = HA⁻¹Hᵀ is rank deficient; the central path picks one, u is
 unique.  Bi = 0 and μ > 0 only.  Measured limits (bench/primal_dual): the
-iteration stalls near FB 1e-4 on silo Mesh 2 and near 0.15 at μ ≥ 0.9.
+iteration stalls near FB 1e-4 on silo Mesh 2 (K nearly singular at a point
+where flowing material meets free material) and near 0.15 at μ ≥ 0.9.
 """
 import time
 
@@ -60,6 +61,11 @@ def _jordan_solve(v, r):
     det = _det(v)
     q0 = (v[:, 0] * r[:, 0] - np.sum(v[:, 1:] * r[:, 1:], axis=1)) / det
     return np.column_stack([q0, (r[:, 1:] - q0[:, None] * v[:, 1:]) / v[:, :1]])
+
+
+def _interior(x):
+    """x_0 > ‖x_T‖ per row, as _det computes it (so det > 0)."""
+    return x[:, 0] - np.linalg.norm(x[:, 1:], axis=1) > 0
 
 
 def _det(x):
@@ -113,6 +119,20 @@ def _nonnegative_step(x, d):
     """Largest α with x + αd ≥ 0 per entry (x > 0)."""
     with np.errstate(divide="ignore"):
         return np.where(d < 0, -x / np.where(d < 0, d, -1.0), np.inf)
+
+
+def inside_step(alpha, scalars, scalar_steps, cones, cone_steps, comm):
+    """α, halved until every iterate x + αd is strictly inside its cone as
+    computed in floating point (scalars > 0, cone rows x_0 > ‖x_T‖), on every
+    rank; 0 if none is.  Near τ ~ 1e-12 a fraction of the step to the boundary
+    can round onto it, where the NT scaling divides by det = 0."""
+    for _ in range(60):
+        inside = all(np.all(x + alpha * d > 0) for x, d in zip(scalars, scalar_steps)) and all(
+            np.all(_interior(x + alpha * d)) for x, d in zip(cones, cone_steps))
+        if comm.allreduce(bool(inside), op=MPI.LAND):
+            return alpha
+        alpha *= 0.5
+    return 0.0
 
 
 def _pointwise_step(theta, xi, mu, Q, P_a, P_y, dg):
@@ -309,6 +329,7 @@ class PrimalDualSolver:
                 d = newton_step(rc_a, _mv(W, _jordan_solve(v, rc)))
                 alpha = min(1.0, self.fraction * longest(d))
                 du, dlam, dt, da, db, dy, dz = d
+                alpha = inside_step(alpha, [a, b], [da, db], [y, z], [dy, dz], self.comm)
                 if not alpha > SMALLEST_STEP:
                     du.destroy()
                     raise progress.fail(f" (step {alpha:.1e} at complementarity {tau:.1e}: the Newton direction "
