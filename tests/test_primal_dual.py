@@ -5,12 +5,12 @@ import functools
 
 import numpy as np
 import pytest
+from mpi4py import MPI
 
 from conftest import CASES, OptionsGuard
 from petgran.errors import ConvergenceError, InputError
 from petgran.io import case as cases
 from petgran.problems.creeping import solve_creeping
-from mpi4py import MPI
 from petgran.solvers.primal_dual import inside_step, nesterov_todd, step_to_boundary
 
 SILO = CASES / "silo_creeping.toml"
