@@ -63,11 +63,6 @@ def _jordan_solve(v, r):
     return np.column_stack([q0, (r[:, 1:] - q0[:, None] * v[:, 1:]) / v[:, :1]])
 
 
-def _interior(x):
-    """x_0 > ‖x_T‖ per row, as _det computes it (so det > 0)."""
-    return x[:, 0] - np.linalg.norm(x[:, 1:], axis=1) > 0
-
-
 def _det(x):
     """x_0² − ‖x_T‖², factored (no cancellation near the boundary)."""
     norm = np.linalg.norm(x[:, 1:], axis=1)
@@ -123,12 +118,13 @@ def _nonnegative_step(x, d):
 
 def inside_step(alpha, scalars, scalar_steps, cones, cone_steps, comm):
     """α, halved until every iterate x + αd is strictly inside its cone as
-    computed in floating point (scalars > 0, cone rows x_0 > ‖x_T‖), on every
-    rank; 0 if none is.  Near τ ~ 1e-12 a fraction of the step to the boundary
-    can round onto it, where the NT scaling divides by det = 0."""
+    computed in floating point (scalars > 0; cone rows x_0 > 0 and det > 0,
+    the det whose root the NT scaling takes), on every rank; 0 if none is.
+    Near τ ~ 1e-12 a fraction of the step to the boundary can round onto it."""
     for _ in range(60):
+        moved = [x + alpha * d for x, d in zip(cones, cone_steps)]
         inside = all(np.all(x + alpha * d > 0) for x, d in zip(scalars, scalar_steps)) and all(
-            np.all(_interior(x + alpha * d)) for x, d in zip(cones, cone_steps))
+            np.all((x[:, 0] > 0) & (_det(x) > 0)) for x in moved)
         if comm.allreduce(bool(inside), op=MPI.LAND):
             return alpha
         alpha *= 0.5
