@@ -173,7 +173,8 @@ def _run(case, out):
                      if "viscosity_iterations" in stats else "")
         last = " in the last" if viscosity else ""
         if _rank() == 0:
-            work = (f"{stats['fixed_point_iterations']} interior-point iterations{last} ({stats['factorisations']} "
+            loop = "interior-point" if stats.get("primal_dual_form") == "coulomb" else "fixed-point"
+            work = (f"{stats['fixed_point_iterations']} {loop} iterations{last} ({stats['factorisations']} "
                     "factorisations, " if stats.get("solver") == "primal_dual" else
                     f"{stats['fixed_point_iterations']} fixed-point iterations{last} "
                     f"({stats['delassus_products']} Delassus products, ")

@@ -1,6 +1,7 @@
 """petgran's primal-dual interior point (issue 17): the whole problem (35) at
-once, from a cold start to FB < 1e-6 on the silo, nearly rigid flows
-included, and the same answer as the Clarabel baseline."""
+once (the Coulomb form), from a cold start to FB < 1e-6 on the silo, and the
+same answer as the Clarabel baseline; nearly rigid flows through the Cadoux
+form (a convex SOCQP per shift)."""
 import functools
 
 import numpy as np
@@ -11,7 +12,7 @@ from conftest import CASES, OptionsGuard
 from petgran.errors import ConvergenceError, InputError
 from petgran.io import case as cases
 from petgran.problems.creeping import solve_creeping
-from petgran.solvers.primal_dual import inside_step, nesterov_todd, step_to_boundary
+from petgran.solvers.primal_dual import ShiftedPoints, inside_step, nesterov_todd, step_to_boundary
 
 SILO = CASES / "silo_creeping.toml"
 # Mesh 1 from a cold start: 34 iterations to FB < 1e-6 on an Intel Xeon
@@ -24,10 +25,12 @@ def silo(*overrides):
 
 
 @functools.lru_cache(maxsize=None)
-def solve(*overrides, solver="primal_dual", tol=1e-6):
+def solve(*overrides, solver="primal_dual", tol=1e-6, form="coulomb"):
     guard = OptionsGuard()
     guard.set("petgran_solver", solver)
     guard.set("petgran_tol", tol)
+    if solver == "primal_dual":
+        guard.set("petgran_pd_form", form)
     try:
         return solve_creeping(silo(*overrides))
     finally:
@@ -98,8 +101,38 @@ def test_the_velocity_is_the_clarabel_baseline_one():
     assert relative_difference(solve().velocity, ours.velocity) < 1e-3
 
 
+def test_the_frozen_shift_block_is_symmetric_positive_definite():
+    """At a frozen shift the eliminated block D (δλ = c − D δγ) is
+    ξ G⁻¹ W² G⁻¹: symmetric positive definite, so K = A + HᵀDH is too."""
+    rng = np.random.default_rng(2)
+    n, s = 30, 3
+    y, z = rng.normal(size=(n, s)), rng.normal(size=(n, s))
+    y[:, 0] = np.linalg.norm(y[:, 1:], axis=1) + rng.uniform(1e-6, 2, n)
+    z[:, 0] = np.linalg.norm(z[:, 1:], axis=1) + rng.uniform(1e-6, 2, n)
+    W = nesterov_todd(y, z)[0]
+    points = ShiftedPoints(rng.uniform(0.5, 2, n), rng.uniform(0.1, 1.0, n), np.zeros(n))
+    points.start(np.zeros((n, s)))
+    zero = np.zeros((n, s))
+    D = np.stack([-points.pointwise(None, W @ W, None, P_y=zero, dg=np.eye(s)[j] + zero)[0]
+                  for j in range(s)], axis=2)
+    assert np.allclose(D, D.transpose(0, 2, 1))
+    assert (np.linalg.eigvalsh(D) > 0).all()
+
+
+def test_the_cadoux_form_solves_a_nearly_rigid_silo_as_clarabel_does():
+    """μ = 1 (nearly rigid; the Coulomb form and the dual stall near FB 0.15):
+    3 fixed-point iterations to FB < 1e-6 on this AMD EPYC, the velocity of
+    Clarabel's Alg. 3 (the same fixed point) to 3e-6."""
+    ours = solve("rheology.mu=1.0", form="cadoux")
+    stats = ours.statistics
+    assert stats["converged"] and stats["primal_dual_form"] == "cadoux"
+    assert stats["fischer_burmeister_residual"] < 1e-6 and stats["fixed_point_iterations"] <= 8
+    clarabel = solve("rheology.mu=1.0", solver="interior_point")
+    assert relative_difference(ours.velocity, clarabel.velocity) < 1e-4
+
+
 def test_nearly_rigid_friction_stops_early_saying_why(petsc_options):
-    """μ = 1: this interior point stalls near FB 0.15 (a known limit, issue 17);
+    """μ = 1: the Coulomb form stalls near FB 0.15 (a known limit, issue 17);
     it must stop well before its budget with the reason."""
     petsc_options.set("petgran_solver", "primal_dual")
     petsc_options.set("petgran_tol", 1e-6)

@@ -228,7 +228,7 @@ def test_large_friction_stagnation_is_reported_early(petsc_options):
     petsc_options.set("petgran_residual", "fischer_burmeister")
     petsc_options.set("petgran_tol", 1e-2)
     petsc_options.set("petgran_max_it", 200)
-    with pytest.raises(ConvergenceError, match="stagnated.*interior_point") as info:
+    with pytest.raises(ConvergenceError, match="stagnated.*pd_form cadoux") as info:
         solve_creeping(silo("rheology.mu=1.0"))
     iterations = int(str(info.value).split(" after ")[1].split()[0])
     assert iterations < 100

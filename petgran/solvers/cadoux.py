@@ -288,7 +288,7 @@ class CadouxSolver:
             raise progress.fail(f" (last inner solve: {last})",
                                 "a slow loop near the tolerance may still get there with -petgran_stagnation 0, "
                                 "or stop at a looser -petgran_tol; nearly rigid flows (large mu) converge with "
-                                "-petgran_solver interior_point"
+                                "-petgran_solver primal_dual -petgran_pd_form cadoux"
                                 if progress.stagnated else "raise -petgran_max_it or -petgran_inner_tao_max_it, "
                                 "loosen -petgran_tol, or try another -petgran_inner_method")
         return stats, gamma

@@ -1,10 +1,11 @@
-"""petgran's primal–dual interior point on (u, λ): problem (35) at once, no Cadoux loop.
+"""petgran's primal–dual interior point on (u, λ), in two forms (-petgran_pd_form).
 
 With Bi = 0 < μ the law at a point (13, Corollary 1) is Coulomb's law with
 the pressure as normal force: λ_N ≥ 0 ⟂ γ_N ≥ 0, and λ_T = −μλ_N γ_T/‖γ_T‖
-where γ_T ≠ 0, ‖λ_T‖ ≤ μλ_N.  Over the Lorentz cone L = {x_0 ≥ ‖x_T‖}
-it is a second-order-cone complementarity without the De Saxcé shift
-(Kanno, Martins & Pinto da Costa 2006), with a free unknown t per point:
+where γ_T ≠ 0, ‖λ_T‖ ≤ μλ_N.  The **Coulomb form** (default) solves
+problem (35) at once, no Cadoux loop: over the Lorentz cone L = {x_0 ≥
+‖x_T‖} the law is a second-order-cone complementarity without the De Saxcé
+shift (Kanno, Martins & Pinto da Costa 2006), with a free unknown t per point:
 
     A u − Hᵀλ = l                                   (35a)
     a = λ_N ≥ 0  ⟂  b = ξγ_N ≥ 0                      (γ = Hu + k, ξ the law's metric)
@@ -24,27 +25,42 @@ rows: the law is not monotone), so an LU factorisation (UMFPACK serial,
 MUMPS on several ranks; prefix ``petgran_pd_``), with iterative refinement
 on (35a) (K's conditioning grows like 1/τ at rigid points).  λ is not unique
 where W = HA⁻¹Hᵀ is rank deficient; the central path picks one, u is
-unique.  Bi = 0 and μ > 0 only.  Measured limits (bench/primal_dual): the
-iteration stalls near FB 1e-4 on silo Mesh 2 (K nearly singular at a point
-where flowing material meets free material) and near 0.15 at μ ≥ 0.9.
-"""
-import time
+unique.  Measured limits (bench/primal_dual): the iteration stalls near FB
+1e-4 on silo Mesh 2 (K nearly singular at a point where flowing material
+meets free material) and near 0.15 at μ ≥ 0.9.
 
+The **Cadoux form** is Alg. 1 (the fixed point s ← μ‖γ_T‖, mixed as in the
+dual loop) around the same interior point on the convex SOCQP (37) at each
+frozen shift, y = (μλ_N, λ_T) ⟂ z = (ξ(γ_N + s)/μ, ξγ_T): one cone pair per
+point, D symmetric positive definite, a Cholesky factorisation (CHOLMOD
+serial, MUMPS on several ranks), each SOCQP solved from a cold start to
+-petgran_pd_inner_gap (a looser inner solve spoils the fixed point at μ = 1).
+It is Clarabel's Alg. 3 (:mod:`.interior_point`) with petgran's linear
+algebra, distributed: nearly rigid flows (μ ≥ 0.9) converge in a few
+iterations; at μ = 0.5 the fixed point is linear and the Coulomb form faster.
+Bi = 0 and μ > 0 only, in both forms.
+"""
 import numpy as np
 from mpi4py import MPI
 from petsc4py import PETSc
 
 from .. import options
 from ..errors import ConvergenceError, InputError
-from .cadoux import Progress
+from .cadoux import Progress, shift_mixing
 
 PREFIX = "petgran_pd_"
 REFINEMENT = options.declare(PREFIX, "refinement", int, 2, "iterative refinement steps on (35a) per linear solve")
 BOUNDARY_FRACTION = options.declare(PREFIX, "boundary_fraction", float, 0.99, "fraction of the step to the "
                                     "cone boundary taken, in (0, 1)")
+FORMS = ("coulomb", "cadoux")
+FORM = options.declare(PREFIX, "form", str, FORMS[0], "coulomb: problem (35) at once; cadoux: the fixed point on "
+                       "the De Saxce shift (Alg. 1) around the convex SOCQP at each shift", FORMS)
+INNER_GAP = options.declare(PREFIX, "inner_gap", float, 1e-10, "cadoux form: each SOCQP solved to this mean "
+                            "complementarity (stress units squared) and fraction of its start's infeasibility")
+INNER_MAX_IT = 200           # interior-point iterations of one SOCQP solve
 SMALLEST_STEP = 1e-10        # a step this short means the iteration cannot go on
-ADVICE = ("loosen -petgran_tol; on fine meshes and at large mu this method stalls (bench/primal_dual/notes.md): "
-          "the default solver, or -petgran_solver interior_point for nearly rigid flows")
+ADVICE = ("loosen -petgran_tol; the Coulomb form stalls on fine meshes and at large mu (bench/primal_dual/notes.md): "
+          "the default solver, or -petgran_pd_form cadoux for nearly rigid flows")
 
 
 def _mv(M, x):
@@ -131,20 +147,97 @@ def inside_step(alpha, scalars, scalar_steps, cones, cone_steps, comm):
     return 0.0
 
 
-def _pointwise_step(theta, xi, mu, Q, P_a, P_y, dg):
-    """δλ, δt of every point from its linearised equations, given δγ:
-    δλ_N + θ ξδγ_N = P_a (θ = a/b) and Gδλ + Q (δt, ξδγ_T) = P_y (Q = W²)."""
-    dlam = np.empty_like(dg)
-    dlam[:, 0] = P_a - theta * xi * dg[:, 0]
-    xi_gt = xi[:, None] * dg[:, 1:]
-    dt = (P_y[:, 0] - mu * dlam[:, 0] - np.sum(Q[:, 0, 1:] * xi_gt, axis=1)) / Q[:, 0, 0]
-    dlam[:, 1:] = P_y[:, 1:] - Q[:, 1:, 0] * dt[:, None] - _mv(Q[:, 1:, 1:], xi_gt)
-    return dlam, dt
+class CoulombPoints:
+    """The law of (35) at the points as cone pairs (the module's docstring):
+    a = λ_N ⟂ b = ξγ_N (scalars), y = Gλ ⟂ z = (t, ξγ_T) (cones), t free;
+    G = diag(μ, 1, …).  Two pairs per point; λ_N couples into the tangential
+    rows, so D is not symmetric."""
+    pairs = 2
+
+    def __init__(self, xi, mu):
+        self.xi, self.mu = xi, mu
+
+    def start(self, g):
+        n, s = g.shape
+        self.t = self.xi * np.linalg.norm(g[:, 1:], axis=1) + 1.0
+        e = np.eye(s)[0]
+        return np.ones(n), np.ones(n), np.tile(e, (n, 1)), np.tile(e, (n, 1))
+
+    def definitions(self, lam, g, a, b, y, z):
+        """Residuals of a = λ_N, b = ξγ_N, y = Gλ, z = (t, ξγ_T)."""
+        r_y = y - lam
+        r_y[:, 0] = y[:, 0] - self.mu * lam[:, 0]
+        r_z = z - self.xi[:, None] * g
+        r_z[:, 0] = z[:, 0] - self.t
+        return a - lam[:, 0], b - self.xi * g[:, 0], r_y, r_z
+
+    def pointwise(self, theta, Q, P_a, P_y, dg):
+        """δλ and δt of every point from its linearised equations, given δγ:
+        δλ_N + θ ξδγ_N = P_a (θ = a/b) and Gδλ + Q (δt, ξδγ_T) = P_y (Q = W²)."""
+        xi, mu = self.xi, self.mu
+        dlam = np.empty_like(dg)
+        dlam[:, 0] = P_a - theta * xi * dg[:, 0]
+        xi_gt = xi[:, None] * dg[:, 1:]
+        dt = (P_y[:, 0] - mu * dlam[:, 0] - np.sum(Q[:, 0, 1:] * xi_gt, axis=1)) / Q[:, 0, 0]
+        dlam[:, 1:] = P_y[:, 1:] - Q[:, 1:, 0] * dt[:, None] - _mv(Q[:, 1:, 1:], xi_gt)
+        return dlam, dt
+
+    def directions(self, dlam, dt, dg, r):
+        r_a, r_b, r_y, r_z = r
+        dy = dlam.copy()
+        dy[:, 0] *= self.mu
+        dz = self.xi[:, None] * dg
+        dz[:, 0] = dt
+        return dlam[:, 0] - r_a, self.xi * dg[:, 0] - r_b, dy - r_y, dz - r_z
+
+    def move(self, alpha, dt):
+        self.t += alpha * dt
+
+
+class ShiftedPoints:
+    """The SOCQP (37) at a frozen De Saxcé shift s: y = Gλ ∈ L ⟂ z = (ξ(γ_N +
+    s)/μ, ξγ_T) ∈ L, i.e. λ ∈ K_μ ⟂ γ + (s; 0) ∈ K_{1/μ} (Lemma 1), G =
+    diag(μ, 1, …).  Convex: one pair per point and D = ξ G⁻¹ Q G⁻¹ symmetric
+    positive definite, so K is factored by Cholesky."""
+    pairs = 1
+
+    def __init__(self, xi, mu, shift):
+        self.xi, self.mu, self.shift = xi, mu, shift
+
+    def start(self, g):
+        n, s = g.shape
+        self.g_inv = np.ones((n, s))
+        self.g_inv[:, 0] = 1.0 / self.mu
+        e = np.eye(s)[0]
+        return np.empty(0), np.empty(0), np.tile(e, (n, 1)), np.tile(e, (n, 1))
+
+    def _partner(self, g):
+        """(ξ(g_N + s)/μ, ξg_T) for γ or, with s = 0, for δγ."""
+        return self.xi[:, None] * self.g_inv * g
+
+    def definitions(self, lam, g, a, b, y, z):
+        shifted = g.copy()
+        shifted[:, 0] += self.shift
+        return a, b, y - lam / self.g_inv, z - self._partner(shifted)
+
+    def pointwise(self, theta, Q, P_a, P_y, dg):
+        """δλ = G⁻¹ (P_y − Q δz), δz the partner of δγ."""
+        return self.g_inv * (P_y - _mv(Q, self._partner(dg))), None
+
+    def directions(self, dlam, dt, dg, r):
+        r_a, r_b, r_y, r_z = r
+        return r_a, r_b, dlam / self.g_inv - r_y, self._partner(dg) - r_z
+
+    def move(self, alpha, dt):
+        pass
 
 
 class PrimalDualSolver:
     """Set up once over the distributed A, H (PETSc), the law at the owned
-    points and a :class:`..cadoux.StoppingTest`; :meth:`solve` per (l, k)."""
+    points and a :class:`..cadoux.StoppingTest`; :meth:`solve` per (l, k).
+    ``form`` (-petgran_pd_form): ``coulomb``, (35) at once; ``cadoux``,
+    Alg. 1's fixed point on the shift around the convex SOCQP at each shift,
+    each solved to a complementarity below -petgran_pd_inner_gap."""
 
     def __init__(self, A, H, law, test, stress_size):
         if not law.fb_defined:
@@ -152,11 +245,14 @@ class PrimalDualSolver:
                              "(the Fischer-Burmeister form of the law); use -petgran_solver projected_gradient")
         self.A, self.H, self.law, self.test = A, H, law, test
         self.comm = law.comm
+        self.form = options.read(FORM)
         self.refinement = options.read(REFINEMENT)
         self.fraction = options.read(BOUNDARY_FRACTION)
-        if self.refinement < 0 or not 0.0 < self.fraction < 1.0:
-            raise InputError(f"need -{PREFIX}refinement >= 0 and -{PREFIX}boundary_fraction in (0, 1), got "
-                             f"{self.refinement} and {self.fraction:g}")
+        self.inner_gap = options.read(INNER_GAP)
+        if self.refinement < 0 or not 0.0 < self.fraction < 1.0 or not self.inner_gap > 0:
+            raise InputError(f"need -{PREFIX}refinement >= 0, -{PREFIX}boundary_fraction in (0, 1) and "
+                             f"-{PREFIX}inner_gap > 0, got {self.refinement}, {self.fraction:g} and "
+                             f"{self.inner_gap:g}")
         self.Ht = H.transpose(PETSc.Mat())
         self.s = stress_size
         self._block_pattern()
@@ -165,9 +261,15 @@ class PrimalDualSolver:
         self.ksp.setOptionsPrefix(PREFIX)
         self.ksp.setType(PETSc.KSP.Type.PREONLY)
         pc = self.ksp.getPC()
-        pc.setType(PETSc.PC.Type.LU)
-        # UMFPACK serial, MUMPS distributed, unless the command line names one
-        pc.setFactorSolverType("umfpack" if A.getComm().getSize() == 1 else "mumps")
+        serial = A.getComm().getSize() == 1
+        # Coulomb: K not symmetric, LU (UMFPACK serial, MUMPS distributed); Cadoux: K SPD, Cholesky
+        # (CHOLMOD serial, MUMPS distributed); unless the command line names a package
+        if self.form == "coulomb":
+            pc.setType(PETSc.PC.Type.LU)
+            pc.setFactorSolverType("umfpack" if serial else "mumps")
+        else:
+            pc.setType(PETSc.PC.Type.CHOLESKY)
+            pc.setFactorSolverType("cholmod" if serial else "mumps")
         self.ksp.setFromOptions()
         self.factorisations = 0
 
@@ -179,8 +281,8 @@ class PrimalDualSolver:
         self.indices = (start + (np.arange(n * s) // s * s)[:, None] + np.arange(s)).ravel().astype(PETSc.IntType)
 
     def _factor(self, D):
-        """K = A + Hᵀ D H (D: (n, s, s) blocks) and its LU factorisation;
-        after the first call the products and K keep their patterns."""
+        """K = A + Hᵀ D H (D: (n, s, s) blocks) and its factorisation; after
+        the first call the products and K keep their patterns."""
         size = self.H.getSizes()[0]
         Dm = PETSc.Mat().createAIJWithArrays(size=(size, size), csr=(self.indptr, self.indices, D.ravel()),
                                              comm=self.A.getComm())
@@ -203,76 +305,109 @@ class PrimalDualSolver:
         return self.comm.allreduce(float(np.min(values, initial=np.inf)), op=MPI.MIN)
 
     def solve(self, l, k):
-        """Solve (35) for the load l and lift k (PETSc Vecs) from a cold start.
-        Returns (stats, u, λ, γ) as Vecs; raises ConvergenceError."""
+        """Solve (35) for the load l and lift k (PETSc Vecs) from a cold start
+        (each inner solve of the Cadoux form too).  Returns (stats, u, λ, γ)
+        as Vecs; raises ConvergenceError."""
+        if self.form == "coulomb":
+            progress = Progress("primal-dual interior point", self.test)
+            factorisations = self.factorisations
+            u, lam, gamma = self._interior_point(l, k, CoulombPoints(self.law.xi, self.law.mu), progress)
+        else:
+            progress, factorisations, (u, lam, gamma) = self._cadoux(l, k)
+        stats = progress.stats
+        stats.inner_iterations = self.factorisations - factorisations      # this solve's
+        if not stats.converged:
+            raise progress.fail("", ADVICE)
+        return stats, u, lam, gamma
+
+    def _cadoux(self, l, k):
+        """Alg. 1: s ← μ‖γ_T‖ mixed as in the dual loop (-petgran_relaxation,
+        -petgran_anderson_depth), (u, λ) ← the SOCQP's solution at s."""
+        law = self.law
+        progress = Progress("interior-point Cadoux loop", self.test)
+        factorisations = self.factorisations
+        mixing = shift_mixing(self.comm)()
+        shift = np.zeros(law.n)
+        u = lam = gamma = None
+        for it in range(self.test.max_it + 1):
+            if it > 0:
+                if progress.done(it, law.residual(self.test.kind, lam, gamma)):
+                    break
+                shift = mixing.update(shift, law.shift(gamma)[:, 0])
+                for vec in (u, lam, gamma):
+                    vec.destroy()
+            u, lam, gamma = self._interior_point(l, k, ShiftedPoints(law.xi, law.mu, shift), None)
+        return progress, factorisations, (u, lam, gamma)
+
+    def _interior_point(self, l, k, points, progress):
+        """Mehrotra's predictor–corrector on the pairs of ``points`` from a
+        cold start; with ``progress``, until its stopping test on (λ, γ)
+        passes, else until the mean complementarity and the fraction of the
+        start's infeasibility left are below -petgran_pd_inner_gap."""
         law, H, A = self.law, self.H, self.A
         n, s = law.n, self.s
-        xi, mu = law.xi, law.mu
-        e = np.zeros(s)
-        e[0] = 1.0
-        progress = Progress("primal-dual interior point", self.test)
-        stats = progress.stats
-        factorisations = self.factorisations
+        xi = law.xi
+        e = np.eye(s)[0]
         u, r1 = A.createVecs()
         lam = H.createVecs()[1]
         gamma = lam.duplicate()
         work_u, work_q = u.duplicate(), lam.duplicate()
-        # start: u = A⁻¹l through K = A (D = 0), λ = 0, unit cone points, t above ‖ξγ_T‖
+        # start: u = A⁻¹l through K = A (D = 0), λ = 0, unit cone points
         self._factor(np.zeros((n, s, s)))
         self.ksp.solve(l, u)
         lam.set(0.0)
         H.mult(u, gamma)
         gamma.axpy(1.0, k)
-        g = gamma.array.reshape(n, s)
-        t = xi * np.linalg.norm(g[:, 1:], axis=1) + 1.0
-        a, b = np.ones(n), np.ones(n)
-        y, z = np.tile(e, (n, 1)), np.tile(e, (n, 1))
-        count = self.comm.allreduce(2 * n)
+        a, b, y, z = points.start(gamma.array.reshape(n, s))
+        count = self.comm.allreduce(points.pairs * n)
+        infeasible = 1.0                 # the fraction of the start's infeasibility left: Π (1 − α)
+        name = progress.name if progress else "interior point at a frozen shift"
+
+        def fail(reason):
+            if progress:
+                return progress.fail(reason, ADVICE)
+            return ConvergenceError(f"{name} did not converge{reason}; {ADVICE}")
 
         def mult_H(du):
             H.mult(du, work_q)
             return work_q.array.reshape(n, s).copy()
 
         try:
-            for it in range(self.test.max_it + 1):
+            for it in range(INNER_MAX_IT if progress is None else self.test.max_it + 1):
                 H.mult(u, gamma)
                 gamma.axpy(1.0, k)
                 g = gamma.array.reshape(n, s)
-                residual = law.residual(self.test.kind, lam, gamma)
-                if not np.isfinite(residual):
-                    raise progress.fail(f" (a non-finite iterate at iteration {it})", ADVICE)
-                if progress.done(it, residual):
+                tau = self.comm.allreduce(float(np.sum(a * b) + np.sum(y * z))) / count
+                if progress:
+                    residual = law.residual(self.test.kind, lam, gamma)
+                    if not np.isfinite(residual):
+                        raise fail(f" (a non-finite iterate at iteration {it})")
+                    if progress.done(it, residual):
+                        break
+                elif tau <= self.inner_gap and infeasible <= self.inner_gap:
                     break
                 lam_b = lam.array.reshape(n, s)
                 A.mult(u, r1)                                    # r1 = Au − Hᵀλ − l
                 self.Ht.mult(lam, work_u)
                 r1.axpy(-1.0, work_u)
                 r1.axpy(-1.0, l)
-                # residuals of the cone variables' definitions: a = λ_N, b = ξγ_N, y = Gλ, z = (t, ξγ_T)
-                r_a = a - lam_b[:, 0]
-                r_b = b - xi * g[:, 0]
-                r_y = y.copy()
-                r_y[:, 0] -= mu * lam_b[:, 0]
-                r_y[:, 1:] -= lam_b[:, 1:]
-                r_z = z.copy()
-                r_z[:, 0] -= t
-                r_z[:, 1:] -= xi[:, None] * g[:, 1:]
-                tau = self.comm.allreduce(float(np.sum(a * b) + np.sum(y * z))) / count
+                r = points.definitions(lam_b, g, a, b, y, z)
+                r_a, r_b, r_y, r_z = r
                 W, W_inv, v = nesterov_todd(y, z)
                 Q = W @ W
                 theta = a / b
 
                 def pointwise(P_a, P_y, dg):
-                    return _pointwise_step(theta, xi, mu, Q, P_a, P_y, dg)
+                    return points.pointwise(theta, Q, P_a, P_y, dg)
 
                 # δλ = c − D δγ is affine in δγ: D column by column
-                zero = np.zeros((n, s))
-                c0, _ = pointwise(np.zeros(n), zero, zero)
+                zero, none = np.zeros((n, s)), np.zeros(len(a))
+                c0, _ = pointwise(none, zero, zero)
                 D = np.empty((n, s, s))
                 for j in range(s):
                     unit = zero.copy()
                     unit[:, j] = 1.0
-                    D[:, :, j] = c0 - pointwise(np.zeros(n), zero, unit)[0]
+                    D[:, :, j] = c0 - pointwise(none, zero, unit)[0]
                 self._factor(D)
 
                 def newton_step(p_a, p_y):
@@ -302,11 +437,7 @@ class PrimalDualSolver:
                         vec.destroy()
                     dg = mult_H(du)
                     dlam, dt = pointwise(P_a, P_y, dg)
-                    da = dlam[:, 0] - r_a
-                    db = xi * dg[:, 0] - r_b
-                    dy = np.column_stack([mu * dlam[:, 0], dlam[:, 1:]]) - r_y
-                    dz = np.column_stack([dt, xi[:, None] * dg[:, 1:]]) - r_z
-                    return du, dlam, dt, da, db, dy, dz
+                    return (du, dlam, dt) + points.directions(dlam, dt, dg, r)
 
                 def longest(d):
                     _, _, _, da, db, dy, dz = d
@@ -328,23 +459,28 @@ class PrimalDualSolver:
                 alpha = inside_step(alpha, [a, b], [da, db], [y, z], [dy, dz], self.comm)
                 if not alpha > SMALLEST_STEP:
                     du.destroy()
-                    raise progress.fail(f" (step {alpha:.1e} at complementarity {tau:.1e}: the Newton direction "
-                                        "cannot move)", ADVICE)
+                    raise fail(f" (step {alpha:.1e} at complementarity {tau:.1e}: the Newton direction "
+                               "cannot move)")
                 u.axpy(alpha, du)
                 lam.array[:] += alpha * dlam.ravel()
-                t += alpha * dt
+                points.move(alpha, dt)
                 a += alpha * da
                 b += alpha * db
                 y += alpha * dy
                 z += alpha * dz
+                infeasible *= 1.0 - alpha
                 du.destroy()
+            else:
+                if progress is None:
+                    raise fail(f" (complementarity {tau:.1e} > -{PREFIX}inner_gap after {it + 1} iterations)")
+        except BaseException:
+            for vec in (u, lam, gamma):
+                vec.destroy()
+            raise
         finally:
             for vec in (r1, work_u, work_q):
                 vec.destroy()
-        stats.inner_iterations = self.factorisations - factorisations      # this solve's
-        if not stats.converged:
-            raise progress.fail("", ADVICE)
-        return stats, u, lam, gamma
+        return u, lam, gamma
 
     def _check_solve(self):
         reason = self.ksp.getConvergedReason()
