@@ -8,7 +8,10 @@ default (folded ADMM) at FB < 1e-2, in the same run; Mesh 3 at μ = 0.1
 and 0.25 (how the stall depends on μ); Mesh 1 at FB < 1e-4 with both
 interior points (petgran's and Clarabel's Alg. 3) and the default; and
 the hard cases at FB < 1e-6 on Mesh 1 (μ = 0.9 and 1, Re = 1000 and
-0.001, two ranks).  Writes OUT/primal_dual.md and .json: per run the
+0.001, two ranks); then issue 17's robustness cases with the solver that
+converges there (the Cadoux form at μ = 0.9 and 1, the Coulomb form on
+Bingham silos and a jittered Bingham Poiseuille; Meshes 1-3, two ranks on
+Mesh 1) beside the default and Clarabel.  Writes OUT/primal_dual.md and .json: per run the
 iterations, the factorisations, Delassus products or Clarabel iterations,
 the solve time and the residual reached, or why it stopped.  --quick:
 Meshes 1-2 only.
@@ -23,16 +26,17 @@ import sys
 from petgran.io.output import machine
 
 CASE = "cases/silo_creeping.toml"
+POISEUILLE = "cases/poiseuille.toml"
 MESHES = {1: 670, 2: 2703, 3: 10403}       # Mesh 4 (41509): hours of LU factorisations at a stall
 MPIEXEC = ["mpiexec", "-n", "2"]
 MPI_ENV = {"OMPI_ALLOW_RUN_AS_ROOT": "1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1",
            "OMPI_MCA_rmaps_base_oversubscribe": "1"}
 
 
-def run(name, out, sets=(), opts=(), ranks=1):
+def run(name, out, sets=(), opts=(), ranks=1, case=CASE):
     """One ``petgran run``; its summary's figures (or its failure)."""
     directory = os.path.join(out, "runs", name)
-    command = [sys.executable, "-m", "petgran.cli", "run", CASE, "--out", directory]
+    command = [sys.executable, "-m", "petgran.cli", "run", case, "--out", directory]
     for assignment in sets:
         command += ["--set", assignment]
     command += list(opts)
@@ -60,6 +64,40 @@ def run(name, out, sets=(), opts=(), ranks=1):
     return row
 
 
+def robustness(out, quick):
+    """Issue 17's hard cases by the solver that converges there: nearly rigid
+    silos (μ = 0.9, 1) with the Cadoux form, Bingham silos (μ = 0, Bi = 0.95,
+    0.99) and the jittered Bingham Poiseuille with the Coulomb form, at 1e-6
+    (FB, or AC where FB is not defined); the default beside them on Mesh 1."""
+    cadoux = ["-petgran_solver", "primal_dual", "-petgran_pd_form", "cadoux", "-petgran_tol", "1e-6"]
+    coulomb_ac = ["-petgran_solver", "primal_dual", "-petgran_residual", "alart_curnier", "-petgran_tol", "1e-6"]
+    default_ac = ["-petgran_residual", "alart_curnier", "-petgran_tol", "1e-6"]
+    rows = []
+    meshes = [m for m in MESHES if not (quick and m > 2)]
+    for mu in (1.0, 0.9):
+        for mesh in meshes:
+            rows.append(run(f"mesh {mesh}, mu {mu}, Cadoux form, FB 1e-6", out,
+                            [f"mesh.vertices={MESHES[mesh]}", f"rheology.mu={mu}"], cadoux))
+        rows.append(run(f"mesh 1, mu {mu}, Cadoux form, FB 1e-6, 2 ranks", out,
+                        [f"mesh.vertices={MESHES[1]}", f"rheology.mu={mu}"], cadoux, ranks=2))
+        rows.append(run(f"mesh 1, mu {mu}, Clarabel (Alg. 3), FB 1e-6", out,
+                        [f"mesh.vertices={MESHES[1]}", f"rheology.mu={mu}"],
+                        ["-petgran_solver", "interior_point", "-petgran_tol", "1e-6"]))
+    for bi in (0.95, 0.99):
+        bingham = ["rheology.mu=0.0", f"rheology.bi={bi}"]
+        for mesh in meshes:
+            rows.append(run(f"mesh {mesh}, Bingham Bi {bi}, primal-dual, AC 1e-6", out,
+                            [f"mesh.vertices={MESHES[mesh]}"] + bingham, coulomb_ac))
+        rows.append(run(f"mesh 1, Bingham Bi {bi}, primal-dual, AC 1e-6, 2 ranks", out,
+                        [f"mesh.vertices={MESHES[1]}"] + bingham, coulomb_ac, ranks=2))
+        rows.append(run(f"mesh 1, Bingham Bi {bi}, default, AC 1e-6", out, [f"mesh.vertices={MESHES[1]}"] + bingham,
+                        default_ac))
+    jitter = ["mesh.jitter=0.3"]
+    rows.append(run("Poiseuille Bi 0.3, jitter 0.3, primal-dual, AC 1e-6", out, jitter, coulomb_ac, case=POISEUILLE))
+    rows.append(run("Poiseuille Bi 0.3, jitter 0.3, default, AC 1e-6", out, jitter, default_ac, case=POISEUILLE))
+    return rows
+
+
 def table(rows):
     lines = ["| run | ranks | solver | iterations | factorisations / products / IP iterations | solve (s) | "
              "residual reached | status |",
@@ -72,7 +110,8 @@ def table(rows):
         status = ("converged" if r["status"] == 0 else "stagnated" if "stagnated" in r["message"] else
                   "steps collapsed" if "(step " in r["message"] else r["message"].split("did not converge: ")[-1])
         work = "-" if work is None else work
-        lines.append(f"| {r['name']} | {r['ranks']} | {r['solver']} | {r['iterations']} | {work} | {seconds} | "
+        solver = r["solver"] + (" (cadoux)" if "cadoux" in r["options"] else "")
+        lines.append(f"| {r['name']} | {r['ranks']} | {solver} | {r['iterations']} | {work} | {seconds} | "
                      f"{residual} | {status} |")
     return "\n".join(lines)
 
@@ -106,6 +145,7 @@ def main():
         rows.append(run(f"mesh 1, {label}, primal-dual, FB 1e-6", args.out, mesh1 + sets, pd + ["-petgran_tol", "1e-6"]))
         rows.append(run(f"mesh 1, {label}, default, FB 1e-6", args.out, mesh1 + sets, ["-petgran_tol", "1e-6"]))
     rows.append(run("mesh 1, primal-dual, FB 1e-6, 2 ranks", args.out, mesh1, pd + ["-petgran_tol", "1e-6"], ranks=2))
+    rows += robustness(args.out, args.quick)
     with open(os.path.join(args.out, "primal_dual.json"), "w") as f:
         json.dump({"machine": machine(), "rows": rows}, f, indent=1)
     write_markdown(args.out, rows, machine())

@@ -149,13 +149,14 @@ def inside_step(alpha, scalars, scalar_steps, cones, cone_steps, comm):
 
 class CoulombPoints:
     """The law of (35) at the points as cone pairs (the module's docstring):
-    a = λ_N ⟂ b = ξγ_N (scalars), y = Gλ ⟂ z = (t, ξγ_T) (cones), t free;
-    G = diag(μ, 1, …).  Two pairs per point; λ_N couples into the tangential
-    rows, so D is not symmetric."""
+    a = λ_N ⟂ b = ξγ_N (scalars), y = Gλ + Bi e ⟂ z = (t, ξγ_T) (cones), t
+    free; G = diag(μ, 1, …).  Two pairs per point; λ_N couples into the
+    tangential rows, so D is not symmetric.  Bi > 0 is the yield stress's
+    constant part, ‖λ_T‖ ≤ μλ_N + Bi (μ = 0: Bingham)."""
     pairs = 2
 
-    def __init__(self, xi, mu):
-        self.xi, self.mu = xi, mu
+    def __init__(self, xi, mu, bi):
+        self.xi, self.mu, self.bi = xi, mu, bi
 
     def start(self, g):
         n, s = g.shape
@@ -164,9 +165,9 @@ class CoulombPoints:
         return np.ones(n), np.ones(n), np.tile(e, (n, 1)), np.tile(e, (n, 1))
 
     def definitions(self, lam, g, a, b, y, z):
-        """Residuals of a = λ_N, b = ξγ_N, y = Gλ, z = (t, ξγ_T)."""
+        """Residuals of a = λ_N, b = ξγ_N, y = Gλ + Bi e, z = (t, ξγ_T)."""
         r_y = y - lam
-        r_y[:, 0] = y[:, 0] - self.mu * lam[:, 0]
+        r_y[:, 0] = y[:, 0] - self.mu * lam[:, 0] - self.bi
         r_z = z - self.xi[:, None] * g
         r_z[:, 0] = z[:, 0] - self.t
         return a - lam[:, 0], b - self.xi * g[:, 0], r_y, r_z
@@ -195,14 +196,15 @@ class CoulombPoints:
 
 
 class ShiftedPoints:
-    """The SOCQP (37) at a frozen De Saxcé shift s: y = Gλ ∈ L ⟂ z = (ξ(γ_N +
-    s)/μ, ξγ_T) ∈ L, i.e. λ ∈ K_μ ⟂ γ + (s; 0) ∈ K_{1/μ} (Lemma 1), G =
-    diag(μ, 1, …).  Convex: one pair per point and D = ξ G⁻¹ Q G⁻¹ symmetric
-    positive definite, so K is factored by Cholesky."""
+    """The SOCQP (37/43) at a frozen De Saxcé shift s: y = Gλ + Bi e ∈ L ⟂ z =
+    (ξ(γ_N + s)/μ, ξγ_T) ∈ L, i.e. λ in the yield cone (apex −Bi/μ) ⟂ γ +
+    (s; 0) ∈ K_{1/μ} (Lemma 1), G = diag(μ, 1, …), μ > 0.  Convex: one pair
+    per point and D = ξ G⁻¹ Q G⁻¹ symmetric positive definite, so K is
+    factored by Cholesky."""
     pairs = 1
 
-    def __init__(self, xi, mu, shift):
-        self.xi, self.mu, self.shift = xi, mu, shift
+    def __init__(self, xi, mu, bi, shift):
+        self.xi, self.mu, self.bi, self.shift = xi, mu, bi, shift
 
     def start(self, g):
         n, s = g.shape
@@ -218,7 +220,9 @@ class ShiftedPoints:
     def definitions(self, lam, g, a, b, y, z):
         shifted = g.copy()
         shifted[:, 0] += self.shift
-        return a, b, y - lam / self.g_inv, z - self._partner(shifted)
+        r_y = y - lam / self.g_inv
+        r_y[:, 0] -= self.bi
+        return a, b, r_y, z - self._partner(shifted)
 
     def pointwise(self, theta, Q, P_a, P_y, dg):
         """δλ = G⁻¹ (P_y − Q δz), δz the partner of δγ."""
@@ -240,12 +244,12 @@ class PrimalDualSolver:
     each solved to a complementarity below -petgran_pd_inner_gap."""
 
     def __init__(self, A, H, law, test, stress_size):
-        if not law.fb_defined:
-            raise InputError("-petgran_solver primal_dual needs Bi = 0 and mu > 0 at every point "
-                             "(the Fischer-Burmeister form of the law); use -petgran_solver projected_gradient")
         self.A, self.H, self.law, self.test = A, H, law, test
         self.comm = law.comm
         self.form = options.read(FORM)
+        if self.form == "cadoux" and not self.comm.allreduce(bool((law.mu > 0).all()), op=MPI.LAND):
+            raise InputError("-petgran_pd_form cadoux needs mu > 0 at every point (the shift's cone "
+                             "K_1/mu); mu = 0 (Bingham) converges with the default -petgran_pd_form coulomb")
         self.refinement = options.read(REFINEMENT)
         self.fraction = options.read(BOUNDARY_FRACTION)
         self.inner_gap = options.read(INNER_GAP)
@@ -311,7 +315,7 @@ class PrimalDualSolver:
         if self.form == "coulomb":
             progress = Progress("primal-dual interior point", self.test)
             factorisations = self.factorisations
-            u, lam, gamma = self._interior_point(l, k, CoulombPoints(self.law.xi, self.law.mu), progress)
+            u, lam, gamma = self._interior_point(l, k, CoulombPoints(self.law.xi, self.law.mu, self.law.bi), progress)
         else:
             progress, factorisations, (u, lam, gamma) = self._cadoux(l, k)
         stats = progress.stats
@@ -336,7 +340,7 @@ class PrimalDualSolver:
                 shift = mixing.update(shift, law.shift(gamma)[:, 0])
                 for vec in (u, lam, gamma):
                     vec.destroy()
-            u, lam, gamma = self._interior_point(l, k, ShiftedPoints(law.xi, law.mu, shift), None)
+            u, lam, gamma = self._interior_point(l, k, ShiftedPoints(law.xi, law.mu, law.bi, shift), None)
         return progress, factorisations, (u, lam, gamma)
 
     def _interior_point(self, l, k, points, progress):
