@@ -13,8 +13,9 @@ converges there (the Cadoux form at μ = 0.9 and 1, the Coulomb form on
 Bingham silos and a jittered Bingham Poiseuille; Meshes 1-3, two ranks on
 Mesh 1) beside the default and Clarabel.  Writes OUT/primal_dual.md and .json: per run the
 iterations, the factorisations, Delassus products or Clarabel iterations,
-the solve time and the residual reached, or why it stopped.  --quick:
-Meshes 1-2 only.
+the solve time and the residual reached, or why it stopped (robustness
+rows in OUT/robustness.md; --part picks one table).  --quick: Meshes 1-2
+only.
 """
 import argparse
 import json
@@ -120,44 +121,55 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="bench/primal_dual")
     parser.add_argument("--quick", action="store_true", help="Meshes 1-2 only")
+    parser.add_argument("--part", choices=("all", "solvers", "robustness"), default="all",
+                        help="solvers: primal_dual.md; robustness: robustness.md")
     args = parser.parse_args()
     os.makedirs(args.out, exist_ok=True)
+    if args.part in ("all", "solvers"):
+        write(args.out, "primal_dual", "Primal-dual interior point", solvers(args.out, args.quick))
+    if args.part in ("all", "robustness"):
+        write(args.out, "robustness", "Issue 17's robustness cases", robustness(args.out, args.quick))
+
+
+def solvers(out, quick):
+    """The Coulomb form against the default and Clarabel by mesh, μ and tolerance."""
     pd = ["-petgran_solver", "primal_dual"]
     rows = []
     for mesh, vertices in MESHES.items():
-        if args.quick and mesh > 2:
+        if quick and mesh > 2:
             break
         sets = [f"mesh.vertices={vertices}"]
-        rows.append(run(f"mesh {mesh}, default, FB 1e-2", args.out, sets, ["-petgran_tol", "1e-2"]))
-        rows.append(run(f"mesh {mesh}, primal-dual, FB 1e-6", args.out, sets, pd + ["-petgran_tol", "1e-6"]))
-    if not args.quick:
+        rows.append(run(f"mesh {mesh}, default, FB 1e-2", out, sets, ["-petgran_tol", "1e-2"]))
+        rows.append(run(f"mesh {mesh}, primal-dual, FB 1e-6", out, sets, pd + ["-petgran_tol", "1e-6"]))
+    if not quick:
         for mu in (0.1, 0.25):
-            rows.append(run(f"mesh 3, mu {mu}, primal-dual, FB 1e-6", args.out,
+            rows.append(run(f"mesh 3, mu {mu}, primal-dual, FB 1e-6", out,
                             [f"mesh.vertices={MESHES[3]}", f"rheology.mu={mu}"], pd + ["-petgran_tol", "1e-6"]))
     mesh1 = [f"mesh.vertices={MESHES[1]}"]
-    rows.append(run("mesh 1, primal-dual, FB 1e-4", args.out, mesh1, pd + ["-petgran_tol", "1e-4"]))
-    rows.append(run("mesh 1, Clarabel (Alg. 3), FB 1e-4", args.out, mesh1,
+    rows.append(run("mesh 1, primal-dual, FB 1e-4", out, mesh1, pd + ["-petgran_tol", "1e-4"]))
+    rows.append(run("mesh 1, Clarabel (Alg. 3), FB 1e-4", out, mesh1,
                     ["-petgran_solver", "interior_point", "-petgran_tol", "1e-4"]))
-    rows.append(run("mesh 1, default, FB 1e-4", args.out, mesh1, ["-petgran_tol", "1e-4"]))
+    rows.append(run("mesh 1, default, FB 1e-4", out, mesh1, ["-petgran_tol", "1e-4"]))
     hard = {"mu 1": ["rheology.mu=1.0"], "mu 0.9": ["rheology.mu=0.9"], "Re 1000": ["rheology.re=1000.0"],
             "Re 0.001": ["rheology.re=0.001"]}
     for label, sets in hard.items():
-        rows.append(run(f"mesh 1, {label}, primal-dual, FB 1e-6", args.out, mesh1 + sets, pd + ["-petgran_tol", "1e-6"]))
-        rows.append(run(f"mesh 1, {label}, default, FB 1e-6", args.out, mesh1 + sets, ["-petgran_tol", "1e-6"]))
-    rows.append(run("mesh 1, primal-dual, FB 1e-6, 2 ranks", args.out, mesh1, pd + ["-petgran_tol", "1e-6"], ranks=2))
-    rows += robustness(args.out, args.quick)
-    with open(os.path.join(args.out, "primal_dual.json"), "w") as f:
-        json.dump({"machine": machine(), "rows": rows}, f, indent=1)
-    write_markdown(args.out, rows, machine())
+        rows.append(run(f"mesh 1, {label}, primal-dual, FB 1e-6", out, mesh1 + sets, pd + ["-petgran_tol", "1e-6"]))
+        rows.append(run(f"mesh 1, {label}, default, FB 1e-6", out, mesh1 + sets, ["-petgran_tol", "1e-6"]))
+    rows.append(run("mesh 1, primal-dual, FB 1e-6, 2 ranks", out, mesh1, pd + ["-petgran_tol", "1e-6"], ranks=2))
+    return rows
+
+
+def write(out, name, title, rows):
+    info = machine()
+    with open(os.path.join(out, f"{name}.json"), "w") as f:
+        json.dump({"machine": info, "rows": rows}, f, indent=1)
+    with open(os.path.join(out, f"{name}.md"), "w") as f:
+        f.write(f"# {title} (`python scripts/primal_dual.py --out {out} --part {name.replace('primal_dual', 'solvers')}`)"
+                f"\n\nMachine: {info['cpu']}, {info['cores']} cores.  Silo of Table 2 (μ = 0.5, Re = 1, P2-P1d) "
+                "unless named; residual = FB (max over points) or AC where named.  Iterations: interior-point "
+                "iterations (primal_dual), fixed-point iterations (the others and the Cadoux form).\n\n"
+                + table(rows) + "\n")
     print(table(rows))
-
-
-def write_markdown(out, rows, machine_info):
-    with open(os.path.join(out, "primal_dual.md"), "w") as f:
-        f.write(f"# Primal-dual interior point (`python scripts/primal_dual.py --out {out}`)\n\n"
-                f"Machine: {machine_info['cpu']}, {machine_info['cores']} cores.  Silo of Table 2 (μ = 0.5, Re = 1, "
-                "P2-P1d) unless named; residual = FB (max over points).  Iterations: interior-point iterations "
-                "(primal_dual), fixed-point iterations (the others).\n\n" + table(rows) + "\n")
 
 
 if __name__ == "__main__":

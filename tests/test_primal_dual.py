@@ -110,7 +110,7 @@ def test_the_frozen_shift_block_is_symmetric_positive_definite():
     y[:, 0] = np.linalg.norm(y[:, 1:], axis=1) + rng.uniform(1e-6, 2, n)
     z[:, 0] = np.linalg.norm(z[:, 1:], axis=1) + rng.uniform(1e-6, 2, n)
     W = nesterov_todd(y, z)[0]
-    points = ShiftedPoints(rng.uniform(0.5, 2, n), rng.uniform(0.1, 1.0, n), np.zeros(n))
+    points = ShiftedPoints(rng.uniform(0.5, 2, n), rng.uniform(0.1, 1.0, n), rng.uniform(0, 1, n), np.zeros(n))
     points.start(np.zeros((n, s)))
     zero = np.zeros((n, s))
     D = np.stack([-points.pointwise(None, W @ W, None, P_y=zero, dg=np.eye(s)[j] + zero)[0]
@@ -121,12 +121,12 @@ def test_the_frozen_shift_block_is_symmetric_positive_definite():
 
 def test_the_cadoux_form_solves_a_nearly_rigid_silo_as_clarabel_does():
     """μ = 1 (nearly rigid; the Coulomb form and the dual stall near FB 0.15):
-    3 fixed-point iterations to FB < 1e-6 on this AMD EPYC, the velocity of
-    Clarabel's Alg. 3 (the same fixed point) to 3e-6."""
-    ours = solve("rheology.mu=1.0", form="cadoux")
+    2 fixed-point iterations to FB < 1e-8 on this AMD EPYC, the velocity of
+    Clarabel's Alg. 3 (the same fixed point, at FB < 1e-6) to 3e-6."""
+    ours = solve("rheology.mu=1.0", form="cadoux", tol=1e-8)
     stats = ours.statistics
     assert stats["converged"] and stats["primal_dual_form"] == "cadoux"
-    assert stats["fischer_burmeister_residual"] < 1e-6 and stats["fixed_point_iterations"] <= 8
+    assert stats["fischer_burmeister_residual"] < 1e-8 and stats["fixed_point_iterations"] <= 6
     clarabel = solve("rheology.mu=1.0", solver="interior_point")
     assert relative_difference(ours.velocity, clarabel.velocity) < 1e-4
 
@@ -156,10 +156,24 @@ def test_the_alart_curnier_residual_can_be_the_stopping_test(petsc_options):
     assert stats["stopping_residual_kind"] == "alart_curnier" and stats["alart_curnier_residual"] < 1e-5
 
 
-def test_bingham_materials_are_refused_with_the_remedy(petsc_options):
+def test_a_bingham_silo_converges_to_the_clarabel_velocity():
+    """μ = 0, Bi = 0.95 (the yield stress's constant part, y_0 = Bi; the AC
+    residual, FB is not defined): 30 iterations to AC < 1e-6 on this AMD
+    EPYC (the dual stalled at 6.9e-4 in issue 17)."""
+    bingham = ("rheology.mu=0.0", "rheology.bi=0.95")
+    ours = solve(*bingham)
+    stats = ours.statistics
+    assert stats["converged"] and stats["alart_curnier_residual"] < 1e-6
+    assert stats["primal_dual_iterations"] <= ITERATION_BOUND
+    clarabel = solve(*bingham, solver="interior_point", tol=1e-4)
+    assert relative_difference(ours.velocity, clarabel.velocity) < 1e-3
+
+
+def test_the_cadoux_form_refuses_frictionless_points_with_the_remedy(petsc_options):
     petsc_options.set("petgran_solver", "primal_dual")
+    petsc_options.set("petgran_pd_form", "cadoux")
     petsc_options.set("petgran_residual", "alart_curnier")
-    with pytest.raises(InputError, match="Bi = 0 and mu > 0.*projected_gradient"):
+    with pytest.raises(InputError, match="cadoux needs mu > 0.*coulomb"):
         solve_creeping(silo("rheology.mu=0.0", "rheology.bi=0.5"))
 
 

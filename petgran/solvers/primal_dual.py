@@ -55,9 +55,14 @@ BOUNDARY_FRACTION = options.declare(PREFIX, "boundary_fraction", float, 0.99, "f
 FORMS = ("coulomb", "cadoux")
 FORM = options.declare(PREFIX, "form", str, FORMS[0], "coulomb: problem (35) at once; cadoux: the fixed point on "
                        "the De Saxce shift (Alg. 1) around the convex SOCQP at each shift", FORMS)
-INNER_GAP = options.declare(PREFIX, "inner_gap", float, 1e-10, "cadoux form: each SOCQP solved to this mean "
+INNER_GAP = options.declare(PREFIX, "inner_gap", float, 1e-14, "cadoux form: each SOCQP solved to this mean "
                             "complementarity (stress units squared) and fraction of its start's infeasibility")
 INNER_MAX_IT = 200           # interior-point iterations of one SOCQP solve
+INNER_FLOOR, INNER_WINDOW = 1e-10, 5    # a SOCQP solve that stalls below the floor ends there (_solved)
+# Relaxation alone by default in the Cadoux form: Anderson (depth 5) drove silo Mesh 3 at μ = 1 from FB
+# 2e-6 back to 0.16 (bench/primal_dual/notes.md §13); it halves the iterations at μ = 0.5, where the
+# Coulomb form is the faster one
+CADOUX_ANDERSON_DEPTH = 0
 SMALLEST_STEP = 1e-10        # a step this short means the iteration cannot go on
 ADVICE = ("loosen -petgran_tol; the Coulomb form stalls on fine meshes and at large mu (bench/primal_dual/notes.md): "
           "the default solver, or -petgran_pd_form cadoux for nearly rigid flows")
@@ -325,12 +330,13 @@ class PrimalDualSolver:
         return stats, u, lam, gamma
 
     def _cadoux(self, l, k):
-        """Alg. 1: s ← μ‖γ_T‖ mixed as in the dual loop (-petgran_relaxation,
-        -petgran_anderson_depth), (u, λ) ← the SOCQP's solution at s."""
+        """Alg. 1: s ← μ‖γ_T‖ relaxed as in the dual loop (-petgran_relaxation;
+        Anderson only if -petgran_anderson_depth is given), (u, λ) ← the
+        SOCQP's solution at s."""
         law = self.law
         progress = Progress("interior-point Cadoux loop", self.test)
         factorisations = self.factorisations
-        mixing = shift_mixing(self.comm)()
+        mixing = shift_mixing(self.comm, depth=CADOUX_ANDERSON_DEPTH)()
         shift = np.zeros(law.n)
         u = lam = gamma = None
         for it in range(self.test.max_it + 1):
@@ -365,6 +371,7 @@ class PrimalDualSolver:
         a, b, y, z = points.start(gamma.array.reshape(n, s))
         count = self.comm.allreduce(points.pairs * n)
         infeasible = 1.0                 # the fraction of the start's infeasibility left: Π (1 − α)
+        taus = []
         name = progress.name if progress else "interior point at a frozen shift"
 
         def fail(reason):
@@ -388,7 +395,7 @@ class PrimalDualSolver:
                         raise fail(f" (a non-finite iterate at iteration {it})")
                     if progress.done(it, residual):
                         break
-                elif tau <= self.inner_gap and infeasible <= self.inner_gap:
+                elif self._solved(taus, tau, infeasible):
                     break
                 lam_b = lam.array.reshape(n, s)
                 A.mult(u, r1)                                    # r1 = Au − Hᵀλ − l
@@ -463,6 +470,8 @@ class PrimalDualSolver:
                 alpha = inside_step(alpha, [a, b], [da, db], [y, z], [dy, dz], self.comm)
                 if not alpha > SMALLEST_STEP:
                     du.destroy()
+                    if progress is None and max(tau, infeasible) <= INNER_FLOOR:
+                        break                   # as far as this SOCQP solve gets (see _solved)
                     raise fail(f" (step {alpha:.1e} at complementarity {tau:.1e}: the Newton direction "
                                "cannot move)")
                 u.axpy(alpha, du)
@@ -485,6 +494,17 @@ class PrimalDualSolver:
             for vec in (r1, work_u, work_q):
                 vec.destroy()
         return u, lam, gamma
+
+    def _solved(self, taus, tau, infeasible):
+        """Whether a SOCQP solve (the Cadoux form) is done: the mean
+        complementarity τ and the infeasibility left below -petgran_pd_inner_gap,
+        or both below INNER_FLOOR and τ not halved in INNER_WINDOW iterations
+        (the factorisation's rounding: τ stops near 5e-14 at μ = 0.5)."""
+        taus.append(tau)
+        if infeasible <= self.inner_gap and tau <= self.inner_gap:
+            return True
+        return (max(tau, infeasible) <= INNER_FLOOR and len(taus) > INNER_WINDOW
+                and tau > 0.5 * taus[-1 - INNER_WINDOW])
 
     def _check_solve(self):
         reason = self.ksp.getConvergedReason()
