@@ -69,8 +69,11 @@ def robustness(out, quick):
     """Issue 17's hard cases by the solver that converges there: nearly rigid
     silos (μ = 0.9, 1) with the Cadoux form, Bingham silos (μ = 0, Bi = 0.95,
     0.99) and the jittered Bingham Poiseuille with the Coulomb form, at 1e-6
-    (FB, or AC where FB is not defined); the default beside them on Mesh 1."""
-    cadoux = ["-petgran_solver", "primal_dual", "-petgran_pd_form", "cadoux", "-petgran_tol", "1e-6"]
+    (FB, or AC where FB is not defined); the default beside them on Mesh 1;
+    μ = 0.7, between, where none converges."""
+    # a budget of 10 fixed-point iterations (2 where it converges): a stagnating Mesh 3 would take 30 minutes
+    cadoux = ["-petgran_solver", "primal_dual", "-petgran_pd_form", "cadoux", "-petgran_tol", "1e-6",
+              "-petgran_max_it", "10"]
     coulomb_ac = ["-petgran_solver", "primal_dual", "-petgran_residual", "alart_curnier", "-petgran_tol", "1e-6"]
     default_ac = ["-petgran_residual", "alart_curnier", "-petgran_tol", "1e-6"]
     rows = []
@@ -93,6 +96,12 @@ def robustness(out, quick):
                         [f"mesh.vertices={MESHES[1]}"] + bingham, coulomb_ac, ranks=2))
         rows.append(run(f"mesh 1, Bingham Bi {bi}, default, AC 1e-6", out, [f"mesh.vertices={MESHES[1]}"] + bingham,
                         default_ac))
+    between = [f"mesh.vertices={MESHES[1]}", "rheology.mu=0.7"]      # where no solver here converges
+    rows.append(run("mesh 1, mu 0.7, Cadoux form, FB 1e-6", out, between, cadoux))
+    rows.append(run("mesh 1, mu 0.7, Clarabel (Alg. 3), FB 1e-6", out, between,
+                    ["-petgran_solver", "interior_point", "-petgran_tol", "1e-6"]))
+    rows.append(run("mesh 1, mu 0.7, primal-dual, FB 1e-6", out, between,
+                    ["-petgran_solver", "primal_dual", "-petgran_tol", "1e-6"]))
     jitter = ["mesh.jitter=0.3"]
     rows.append(run("Poiseuille Bi 0.3, jitter 0.3, primal-dual, AC 1e-6", out, jitter, coulomb_ac, case=POISEUILLE))
     rows.append(run("Poiseuille Bi 0.3, jitter 0.3, default, AC 1e-6", out, jitter, default_ac, case=POISEUILLE))

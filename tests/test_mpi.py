@@ -202,6 +202,21 @@ def test_parallel_primal_dual_interior_point_is_the_serial_one(petsc_options):
     assert relative_difference(parallel, serial) < 1e-4
 
 
+def test_parallel_cadoux_form_is_the_serial_one(petsc_options):
+    """The Cadoux form on a nearly rigid silo (μ = 1) on two ranks (MUMPS
+    Cholesky) and on one (CHOLMOD): FB < 1e-8 in as many fixed-point
+    iterations, the same velocity."""
+    petsc_options.set("petgran_solver", "primal_dual")
+    petsc_options.set("petgran_pd_form", "cadoux")
+    petsc_options.set("petgran_tol", 1e-8)
+    case = cases.load(CASES / "silo_creeping.toml", ["rheology.mu=1.0"])
+    parallel, serial = solve_creeping(case, comm=WORLD), solve_creeping(case, comm=PETSc.COMM_SELF)
+    assert parallel.statistics["ranks"] == WORLD.getSize()
+    assert parallel.statistics["fischer_burmeister_residual"] < 1e-8
+    assert abs(parallel.statistics["fixed_point_iterations"] - serial.statistics["fixed_point_iterations"]) <= 1
+    assert relative_difference(parallel, serial) < 1e-5
+
+
 def test_parallel_slab_poiseuille_in_3d_is_the_serial_one():
     """Tetrahedra under MPI: the 3D slab (P2-P1d) on two ranks gives the serial
     velocity to the solver tolerance and the same error against the closed form."""

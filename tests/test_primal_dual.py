@@ -110,7 +110,7 @@ def test_the_frozen_shift_block_is_symmetric_positive_definite():
     y[:, 0] = np.linalg.norm(y[:, 1:], axis=1) + rng.uniform(1e-6, 2, n)
     z[:, 0] = np.linalg.norm(z[:, 1:], axis=1) + rng.uniform(1e-6, 2, n)
     W = nesterov_todd(y, z)[0]
-    points = ShiftedPoints(rng.uniform(0.5, 2, n), rng.uniform(0.1, 1.0, n), rng.uniform(0, 1, n), np.zeros(n))
+    points = ShiftedPoints(rng.uniform(0.5, 2, n), rng.uniform(0.1, 1.0, n), np.zeros(n))
     points.start(np.zeros((n, s)))
     zero = np.zeros((n, s))
     D = np.stack([-points.pointwise(None, W @ W, None, P_y=zero, dg=np.eye(s)[j] + zero)[0]
@@ -157,7 +157,7 @@ def test_the_alart_curnier_residual_can_be_the_stopping_test(petsc_options):
 
 
 def test_a_bingham_silo_converges_to_the_clarabel_velocity():
-    """μ = 0, Bi = 0.95 (the yield stress's constant part, y_0 = Bi; the AC
+    """μ = 0, Bi = 0.95 (y_0 = Bi in place of μλ_N; the AC
     residual, FB is not defined): 30 iterations to AC < 1e-6 on this AMD
     EPYC (the dual stalled at 6.9e-4 in issue 17)."""
     bingham = ("rheology.mu=0.0", "rheology.bi=0.95")
@@ -167,6 +167,13 @@ def test_a_bingham_silo_converges_to_the_clarabel_velocity():
     assert stats["primal_dual_iterations"] <= ITERATION_BOUND
     clarabel = solve(*bingham, solver="interior_point", tol=1e-4)
     assert relative_difference(ours.velocity, clarabel.velocity) < 1e-3
+
+
+def test_friction_and_cohesion_at_one_point_are_refused_with_the_remedy(petsc_options):
+    petsc_options.set("petgran_solver", "primal_dual")
+    petsc_options.set("petgran_residual", "alart_curnier")
+    with pytest.raises(InputError, match="mu > 0 = Bi .*or mu = 0 < Bi.*projected_gradient"):
+        solve_creeping(silo("rheology.mu=0.5", "rheology.bi=0.3"))
 
 
 def test_the_cadoux_form_refuses_frictionless_points_with_the_remedy(petsc_options):

@@ -91,14 +91,13 @@ class StoppingTest:
         return {"residual": self.kind, "tol": self.tol, "max_it": self.max_it, "stagnation": self.window}
 
 
-def shift_mixing(comm, depth=None):
+def shift_mixing(comm):
     """The shift update: relaxation ω, Anderson depth m (0: the relaxed update
-    alone; ``depth``: a caller's default in place of the option's) and its
-    regularisation ρ."""
+    alone) and its regularisation ρ."""
     omega = options.read(RELAXATION)
     if not 0.0 < omega <= 1.0:
         raise InputError(f"-petgran_relaxation must be in (0, 1], got {omega}")
-    depth = options.read(ANDERSON_DEPTH, default=depth)
+    depth = options.read(ANDERSON_DEPTH)
     if depth < 0:
         raise InputError(f"-petgran_anderson_depth must be >= 0, got {depth}")
     rho = options.read(ANDERSON_REGULARISATION)

@@ -36,9 +36,11 @@ point, D symmetric positive definite, a Cholesky factorisation (CHOLMOD
 serial, MUMPS on several ranks), each SOCQP solved from a cold start to
 -petgran_pd_inner_gap (a looser inner solve spoils the fixed point at μ = 1).
 It is Clarabel's Alg. 3 (:mod:`.interior_point`) with petgran's linear
-algebra, distributed: nearly rigid flows (μ ≥ 0.9) converge in a few
-iterations; at μ = 0.5 the fixed point is linear and the Coulomb form faster.
-Bi = 0 and μ > 0 only, in both forms.
+algebra, distributed: nearly rigid flows (the silo at μ = 1) converge in two
+iterations; at μ = 0.5 the fixed point is linear and the Coulomb form faster;
+between (silo μ 0.6–0.8, or 0.9 on Mesh 3) it stagnates.
+Coulomb's law (Bi = 0 < μ) in both forms, Bingham's (μ = 0 < Bi) in the Coulomb
+form, not both at one point.
 """
 import numpy as np
 from mpi4py import MPI
@@ -59,10 +61,6 @@ INNER_GAP = options.declare(PREFIX, "inner_gap", float, 1e-14, "cadoux form: eac
                             "complementarity (stress units squared) and fraction of its start's infeasibility")
 INNER_MAX_IT = 200           # interior-point iterations of one SOCQP solve
 INNER_FLOOR, INNER_WINDOW = 1e-10, 5    # a SOCQP solve that stalls below the floor ends there (_solved)
-# Relaxation alone by default in the Cadoux form: Anderson (depth 5) drove silo Mesh 3 at μ = 1 from FB
-# 2e-6 back to 0.16 (bench/primal_dual/notes.md §13); it halves the iterations at μ = 0.5, where the
-# Coulomb form is the faster one
-CADOUX_ANDERSON_DEPTH = 0
 SMALLEST_STEP = 1e-10        # a step this short means the iteration cannot go on
 ADVICE = ("loosen -petgran_tol; the Coulomb form stalls on fine meshes and at large mu (bench/primal_dual/notes.md): "
           "the default solver, or -petgran_pd_form cadoux for nearly rigid flows")
@@ -156,8 +154,8 @@ class CoulombPoints:
     """The law of (35) at the points as cone pairs (the module's docstring):
     a = λ_N ⟂ b = ξγ_N (scalars), y = Gλ + Bi e ⟂ z = (t, ξγ_T) (cones), t
     free; G = diag(μ, 1, …).  Two pairs per point; λ_N couples into the
-    tangential rows, so D is not symmetric.  Bi > 0 is the yield stress's
-    constant part, ‖λ_T‖ ≤ μλ_N + Bi (μ = 0: Bingham)."""
+    tangential rows, so D is not symmetric.  Bingham's law (μ = 0 < Bi):
+    the same pairs with y_0 = Bi, ‖λ_T‖ ≤ Bi."""
     pairs = 2
 
     def __init__(self, xi, mu, bi):
@@ -201,15 +199,14 @@ class CoulombPoints:
 
 
 class ShiftedPoints:
-    """The SOCQP (37/43) at a frozen De Saxcé shift s: y = Gλ + Bi e ∈ L ⟂ z =
-    (ξ(γ_N + s)/μ, ξγ_T) ∈ L, i.e. λ in the yield cone (apex −Bi/μ) ⟂ γ +
-    (s; 0) ∈ K_{1/μ} (Lemma 1), G = diag(μ, 1, …), μ > 0.  Convex: one pair
-    per point and D = ξ G⁻¹ Q G⁻¹ symmetric positive definite, so K is
-    factored by Cholesky."""
+    """The SOCQP (37) at a frozen De Saxcé shift s: y = Gλ ∈ L ⟂ z = (ξ(γ_N +
+    s)/μ, ξγ_T) ∈ L, i.e. λ ∈ K_μ ⟂ γ + (s; 0) ∈ K_{1/μ} (Lemma 1), G =
+    diag(μ, 1, …), μ > 0 = Bi.  Convex: one pair per point and D = ξ G⁻¹ Q
+    G⁻¹ symmetric positive definite, so K is factored by Cholesky."""
     pairs = 1
 
-    def __init__(self, xi, mu, bi, shift):
-        self.xi, self.mu, self.bi, self.shift = xi, mu, bi, shift
+    def __init__(self, xi, mu, shift):
+        self.xi, self.mu, self.shift = xi, mu, shift
 
     def start(self, g):
         n, s = g.shape
@@ -225,9 +222,7 @@ class ShiftedPoints:
     def definitions(self, lam, g, a, b, y, z):
         shifted = g.copy()
         shifted[:, 0] += self.shift
-        r_y = y - lam / self.g_inv
-        r_y[:, 0] -= self.bi
-        return a, b, r_y, z - self._partner(shifted)
+        return a, b, y - lam / self.g_inv, z - self._partner(shifted)
 
     def pointwise(self, theta, Q, P_a, P_y, dg):
         """δλ = G⁻¹ (P_y − Q δz), δz the partner of δγ."""
@@ -252,6 +247,13 @@ class PrimalDualSolver:
         self.A, self.H, self.law, self.test = A, H, law, test
         self.comm = law.comm
         self.form = options.read(FORM)
+        # Coulomb's law (Bi = 0 < μ) or Bingham's (μ = 0 < Bi) at each point: with both positive the
+        # yield set is K_μ + the Bi disc, whose flow rule the forms' cone pairs do not express (measured:
+        # AC stalls at 3e-2, silo Mesh 1, μ 0.5, Bi 0.3, bench/primal_dual/notes.md §13)
+        one_law = (law.mu > 0) != (law.bi > 0)
+        if not self.comm.allreduce(bool(one_law.all()), op=MPI.LAND):
+            raise InputError("-petgran_solver primal_dual needs mu > 0 = Bi (Coulomb) or mu = 0 < Bi (Bingham) at "
+                             "every point; use -petgran_solver projected_gradient or interior_point")
         if self.form == "cadoux" and not self.comm.allreduce(bool((law.mu > 0).all()), op=MPI.LAND):
             raise InputError("-petgran_pd_form cadoux needs mu > 0 at every point (the shift's cone "
                              "K_1/mu); mu = 0 (Bingham) converges with the default -petgran_pd_form coulomb")
@@ -330,13 +332,12 @@ class PrimalDualSolver:
         return stats, u, lam, gamma
 
     def _cadoux(self, l, k):
-        """Alg. 1: s ← μ‖γ_T‖ relaxed as in the dual loop (-petgran_relaxation;
-        Anderson only if -petgran_anderson_depth is given), (u, λ) ← the
-        SOCQP's solution at s."""
+        """Alg. 1: s ← μ‖γ_T‖ mixed as in the dual loop (-petgran_relaxation,
+        -petgran_anderson_depth), (u, λ) ← the SOCQP's solution at s."""
         law = self.law
         progress = Progress("interior-point Cadoux loop", self.test)
         factorisations = self.factorisations
-        mixing = shift_mixing(self.comm, depth=CADOUX_ANDERSON_DEPTH)()
+        mixing = shift_mixing(self.comm)()
         shift = np.zeros(law.n)
         u = lam = gamma = None
         for it in range(self.test.max_it + 1):
@@ -346,7 +347,7 @@ class PrimalDualSolver:
                 shift = mixing.update(shift, law.shift(gamma)[:, 0])
                 for vec in (u, lam, gamma):
                     vec.destroy()
-            u, lam, gamma = self._interior_point(l, k, ShiftedPoints(law.xi, law.mu, law.bi, shift), None)
+            u, lam, gamma = self._interior_point(l, k, ShiftedPoints(law.xi, law.mu, shift), None)
         return progress, factorisations, (u, lam, gamma)
 
     def _interior_point(self, l, k, points, progress):
