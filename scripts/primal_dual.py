@@ -118,7 +118,9 @@ def table(rows):
         residual = f"{r['residual']:.2e}" if r["residual"] is not None else "-"
         seconds = f"{r['solve_seconds']:.2f}" if r["solve_seconds"] is not None else "-"
         status = ("converged" if r["status"] == 0 else "stagnated" if "stagnated" in r["message"] else
-                  "steps collapsed" if "(step " in r["message"] else r["message"].split("did not converge: ")[-1])
+                  "steps collapsed" if "(step " in r["message"] else
+                  "budget spent" if re.search(r"after \d+ iterations;", r["message"]) else
+                  r["message"].split("did not converge: ")[-1])
         work = "-" if work is None else work
         solver = r["solver"] + (" (cadoux)" if "cadoux" in r["options"] else "")
         lines.append(f"| {r['name']} | {r['ranks']} | {solver} | {r['iterations']} | {work} | {seconds} | "

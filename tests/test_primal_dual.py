@@ -157,9 +157,9 @@ def test_the_alart_curnier_residual_can_be_the_stopping_test(petsc_options):
 
 
 def test_a_bingham_silo_converges_to_the_clarabel_velocity():
-    """μ = 0, Bi = 0.95 (y_0 = Bi in place of μλ_N; the AC
-    residual, FB is not defined): 30 iterations to AC < 1e-6 on this AMD
-    EPYC (the dual stalled at 6.9e-4 in issue 17)."""
+    """μ = 0, Bi = 0.95 (y_0 = Bi in place of μλ_N; the AC residual, FB is
+    not defined): 30 iterations to AC < 1e-6 on this AMD EPYC, 1.2 s against
+    the default's 13.5 s (bench/primal_dual/robustness.md)."""
     bingham = ("rheology.mu=0.0", "rheology.bi=0.95")
     ours = solve(*bingham)
     stats = ours.statistics
