@@ -3,6 +3,7 @@ once (the Coulomb form), from a cold start to FB < 1e-6 on the silo, and the
 same answer as the Clarabel baseline; nearly rigid flows through the Cadoux
 form (a convex SOCQP per shift)."""
 import functools
+import types
 
 import numpy as np
 import pytest
@@ -12,7 +13,8 @@ from conftest import CASES, OptionsGuard
 from petgran.errors import ConvergenceError, InputError
 from petgran.io import case as cases
 from petgran.problems.creeping import solve_creeping
-from petgran.solvers.primal_dual import ShiftedPoints, inside_step, nesterov_todd, step_to_boundary
+from petgran.solvers.primal_dual import (INNER_WINDOW, PrimalDualSolver, ShiftedPoints, inside_step,
+                                        nesterov_todd, step_to_boundary)
 
 SILO = CASES / "silo_creeping.toml"
 # Mesh 1 from a cold start: 34 iterations to FB < 1e-6 on an Intel Xeon
@@ -117,6 +119,25 @@ def test_the_frozen_shift_block_is_symmetric_positive_definite():
                   for j in range(s)], axis=2)
     assert np.allclose(D, D.transpose(0, 2, 1))
     assert (np.linalg.eigvalsh(D) > 0).all()
+
+
+def test_a_socqp_solve_ends_at_its_gap_or_stalled_below_the_floor():
+    """-petgran_pd_inner_gap ends it at once; a τ stuck above the gap (μ = 0.5:
+    near 5e-14) ends it after the window only below the floor (1e-10)."""
+    solver = types.SimpleNamespace(inner_gap=1e-14)
+
+    def ends_at(taus, infeasible=1e-16):
+        seen = []
+        for i, tau in enumerate(taus):
+            if PrimalDualSolver._solved(solver, seen, tau, infeasible):
+                return i
+        return None
+
+    assert ends_at([1.0, 1e-3, 1e-9, 1e-15]) == 3
+    assert ends_at([1.0, 1e-3, 1e-15], infeasible=1e-3) is None          # not yet feasible
+    stuck = [1.0, 1e-4, 1e-8, 1e-12] + [5e-14] * (INNER_WINDOW + 2)
+    assert ends_at(stuck) == 4 + INNER_WINDOW            # first at 5e-14 at 4, not halved by 4 + window
+    assert ends_at([1.0, 1e-3] + [1e-6] * 20) is None                    # stuck above the floor: not solved
 
 
 def test_the_cadoux_form_solves_a_nearly_rigid_silo_as_clarabel_does():

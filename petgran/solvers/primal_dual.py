@@ -328,6 +328,8 @@ class PrimalDualSolver:
         stats = progress.stats
         stats.inner_iterations = self.factorisations - factorisations      # this solve's
         if not stats.converged:
+            for vec in (u, lam, gamma):
+                vec.destroy()
             raise progress.fail("", ADVICE)
         return stats, u, lam, gamma
 
@@ -357,7 +359,6 @@ class PrimalDualSolver:
         start's infeasibility left are below -petgran_pd_inner_gap."""
         law, H, A = self.law, self.H, self.A
         n, s = law.n, self.s
-        xi = law.xi
         e = np.eye(s)[0]
         u, r1 = A.createVecs()
         lam = H.createVecs()[1]
