@@ -178,9 +178,13 @@ def _run(case, out):
                     "factorisations, " if stats.get("solver") == "primal_dual" else
                     f"{stats['fixed_point_iterations']} fixed-point iterations{last} "
                     f"({stats['delassus_products']} Delassus products, ")
+            before = stats.get("handed_over")
+            handed = (f" after the first-order solver stopped at {before['residual']:.2e} "
+                      f"({before['fixed_point_iterations']} fixed-point iterations, {before['delassus_products']} "
+                      "Delassus products)" if before else "")
             print(f"petgran: converged in {viscosity}{work}"
                   f"{stats['stopping_residual_kind'].replace('_', '-')} residual "
-                  f"{stats['stopping_residual']:.2e} < {stats['stopping_test']['tol']:.0e}) in "
+                  f"{stats['stopping_residual']:.2e} < {stats['stopping_test']['tol']:.0e}){handed} in "
                   f"{time.perf_counter() - start:.2f} s" + (f"; {shown}" if shown else "") + f"; wrote {out}")
         return 0
     return _failure(run)

@@ -6,4 +6,9 @@ class InputError(ValueError):
 
 
 class ConvergenceError(RuntimeError):
-    """A solver that stopped without reaching its tolerance; the message says why."""
+    """A solver that stopped without reaching its tolerance; the message says
+    why; ``residual`` and ``iterations``: where it stopped, when known."""
+
+    def __init__(self, message, residual=None, iterations=None):
+        super().__init__(message)
+        self.residual, self.iterations = residual, iterations

@@ -1,20 +1,23 @@
-"""The primal-dual interior point against the first-order default and Clarabel, on the silo.
+"""The primal-dual interior point against the first-order path and Clarabel, on the silo.
 
     python scripts/primal_dual.py --out bench/primal_dual [--quick]
 
 Runs ``cases/silo_creeping.toml`` (μ = 0.5, Re = 1, Table 2) with
 ``-petgran_solver primal_dual`` at FB < 1e-6 on Meshes 1-3 beside the
-default (folded ADMM) at FB < 1e-2, in the same run; Mesh 3 at μ = 0.1
+first-order path (folded ADMM) at FB < 1e-2, in the same run; Mesh 3 at μ = 0.1
 and 0.25 (how the stall depends on μ); Mesh 1 at FB < 1e-4 with both
-interior points (petgran's and Clarabel's Alg. 3) and the default; and
+interior points (petgran's and Clarabel's Alg. 3) and the first-order path; and
 the hard cases at FB < 1e-6 on Mesh 1 (μ = 0.9 and 1, Re = 1000 and
 0.001, two ranks); then issue 17's robustness cases with the solver that
 converges there (the Cadoux form at μ = 0.9 and 1, the Coulomb form on
 Bingham silos and a jittered Bingham Poiseuille; Meshes 1-3, two ranks on
-Mesh 1) beside the default and Clarabel.  Writes OUT/primal_dual.md and .json: per run the
+Mesh 1) beside the first-order path and Clarabel; then the default
+(``auto``: the first-order path handed over to the interior point where it
+stagnates) beside both alone.  Writes OUT/primal_dual.md and .json: per run the
 iterations, the factorisations, Delassus products or Clarabel iterations,
 the solve time and the residual reached, or why it stopped (robustness
-rows in OUT/robustness.md; --part picks one table).  --quick: Meshes 1-2
+rows in OUT/robustness.md, the default's in OUT/auto.md; --part picks one
+table).  --quick: Meshes 1-2
 only.
 """
 import argparse
@@ -55,7 +58,8 @@ def run(name, out, sets=(), opts=(), ranks=1, case=CASE):
            "iterations": solver.get("fixed_point_iterations"),
            "factorisations": solver.get("factorisations"), "delassus_products": solver.get("delassus_products"),
            "interior_point_iterations": solver.get("interior_point_iterations"),
-           "residual": solver.get("stopping_residual"), "solve_seconds": summary.get("timings", {}).get("solve")}
+           "residual": solver.get("stopping_residual"), "solve_seconds": summary.get("timings", {}).get("solve"),
+           "handed_over": solver.get("handed_over"), "form": solver.get("primal_dual_form")}
     if done.returncode != 0:           # a failure's summary has no statistics: its message has them
         reached = re.search(r"residual ([0-9.e+-]+) > .* after (\d+) iterations", row["message"])
         if reached:
@@ -69,13 +73,13 @@ def robustness(out, quick):
     """Issue 17's hard cases by the solver that converges there: nearly rigid
     silos (μ = 0.9, 1) with the Cadoux form, Bingham silos (μ = 0, Bi = 0.95,
     0.99) and the jittered Bingham Poiseuille with the Coulomb form, at 1e-6
-    (FB, or AC where FB is not defined); the default beside them on Mesh 1;
+    (FB, or AC where FB is not defined); the first-order path beside them on Mesh 1;
     μ = 0.7, between, where none converges."""
     # a budget of 10 fixed-point iterations (2 where it converges): a stagnating Mesh 3 would take 30 minutes
     cadoux = ["-petgran_solver", "primal_dual", "-petgran_pd_form", "cadoux", "-petgran_tol", "1e-6",
               "-petgran_max_it", "10"]
     coulomb_ac = ["-petgran_solver", "primal_dual", "-petgran_residual", "alart_curnier", "-petgran_tol", "1e-6"]
-    default_ac = ["-petgran_residual", "alart_curnier", "-petgran_tol", "1e-6"]
+    first_ac = FIRST_ORDER + ["-petgran_residual", "alart_curnier", "-petgran_tol", "1e-6"]
     rows = []
     meshes = [m for m in MESHES if not (quick and m > 2)]
     for mu in (1.0, 0.9):
@@ -94,17 +98,39 @@ def robustness(out, quick):
                             [f"mesh.vertices={MESHES[mesh]}"] + bingham, coulomb_ac))
         rows.append(run(f"mesh 1, Bingham Bi {bi}, primal-dual, AC 1e-6, 2 ranks", out,
                         [f"mesh.vertices={MESHES[1]}"] + bingham, coulomb_ac, ranks=2))
-        rows.append(run(f"mesh 1, Bingham Bi {bi}, default, AC 1e-6", out, [f"mesh.vertices={MESHES[1]}"] + bingham,
-                        default_ac))
+        rows.append(run(f"mesh 1, Bingham Bi {bi}, first-order, AC 1e-6", out,
+                        [f"mesh.vertices={MESHES[1]}"] + bingham, first_ac))
     between = [f"mesh.vertices={MESHES[1]}", "rheology.mu=0.7"]      # where no solver here converges
     rows.append(run("mesh 1, mu 0.7, Cadoux form, FB 1e-6", out, between, cadoux))
     rows.append(run("mesh 1, mu 0.7, Clarabel (Alg. 3), FB 1e-6", out, between,
                     ["-petgran_solver", "interior_point", "-petgran_tol", "1e-6"]))
     rows.append(run("mesh 1, mu 0.7, primal-dual, FB 1e-6", out, between,
-                    ["-petgran_solver", "primal_dual", "-petgran_tol", "1e-6"]))
+                    ["-petgran_solver", "primal_dual", "-petgran_pd_form", "coulomb", "-petgran_tol", "1e-6"]))
     jitter = ["mesh.jitter=0.3"]
     rows.append(run("Poiseuille Bi 0.3, jitter 0.3, primal-dual, AC 1e-6", out, jitter, coulomb_ac, case=POISEUILLE))
-    rows.append(run("Poiseuille Bi 0.3, jitter 0.3, default, AC 1e-6", out, jitter, default_ac, case=POISEUILLE))
+    rows.append(run("Poiseuille Bi 0.3, jitter 0.3, first-order, AC 1e-6", out, jitter, first_ac, case=POISEUILLE))
+    return rows
+
+
+def hand_over(out, quick):
+    """The default (-petgran_solver auto) beside the first-order path alone
+    and the interior point alone, one after the other in the same run: where
+    the first-order path converges (auto is it), where it stagnates and
+    hands over, and the cylinder's and Bagnold's shipped cases."""
+    mesh1, mesh2 = [f"mesh.vertices={MESHES[1]}"], [f"mesh.vertices={MESHES[2]}"]
+    fb = lambda tol: ["-petgran_tol", tol]                                      # noqa: E731
+    runs = [("mesh 1, FB 1e-2", mesh1, fb("1e-2"), CASE), ("mesh 1, FB 1e-4", mesh1, fb("1e-4"), CASE),
+            ("mesh 1, mu 1, FB 1e-6", mesh1 + ["rheology.mu=1.0"], fb("1e-6"), CASE),
+            ("mesh 1, Bingham Bi 0.95, AC 1e-6", mesh1 + ["rheology.mu=0.0", "rheology.bi=0.95"],
+             ["-petgran_residual", "alart_curnier"] + fb("1e-6"), CASE),
+            ("cylinder, FB 1e-3", [], [], "cases/cylinder.toml"), ("Bagnold, FB 1e-4", [], [], "cases/bagnold.toml")]
+    if not quick:
+        runs[2:2] = [("mesh 2, FB 1e-3", mesh2, fb("1e-3"), CASE),
+                     ("mesh 2, mu 1, FB 1e-6", mesh2 + ["rheology.mu=1.0"], fb("1e-6"), CASE)]
+    rows = []
+    for label, sets, opts, case in runs:
+        for solver, name in (("auto", "auto"), ("projected_gradient", "first-order"), ("primal_dual", "primal-dual")):
+            rows.append(run(f"{label}, {name}", out, sets, ["-petgran_solver", solver] + opts, case=case))
     return rows
 
 
@@ -115,6 +141,9 @@ def table(rows):
     for r in rows:
         work = r["factorisations"] if r["solver"] == "primal_dual" else (
             r["interior_point_iterations"] if r["solver"] == "interior_point" else r["delassus_products"])
+        before = r.get("handed_over")
+        if before:                 # auto: the first-order attempt, then the interior point
+            work = f"{before['delassus_products']} products, then {work}"
         residual = f"{r['residual']:.2e}" if r["residual"] is not None else "-"
         seconds = f"{r['solve_seconds']:.2f}" if r["solve_seconds"] is not None else "-"
         status = ("converged" if r["status"] == 0 else "stagnated" if "stagnated" in r["message"] else
@@ -122,8 +151,11 @@ def table(rows):
                   "budget spent" if re.search(r"after \d+ iterations;", r["message"]) else
                   r["message"].split("did not converge: ")[-1])
         work = "-" if work is None else work
-        solver = r["solver"] + (" (cadoux)" if "cadoux" in r["options"] else "")
-        lines.append(f"| {r['name']} | {r['ranks']} | {solver} | {r['iterations']} | {work} | {seconds} | "
+        solver = r["solver"] + (" (cadoux)" if "cadoux" in r["options"] or r.get("form") == "cadoux" else "")
+        if before:
+            solver = f"auto: projected_gradient → {solver}"
+        iterations = (f"{before['fixed_point_iterations']}, then {r['iterations']}" if before else r["iterations"])
+        lines.append(f"| {r['name']} | {r['ranks']} | {solver} | {iterations} | {work} | {seconds} | "
                      f"{residual} | {status} |")
     return "\n".join(lines)
 
@@ -132,25 +164,30 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="bench/primal_dual")
     parser.add_argument("--quick", action="store_true", help="Meshes 1-2 only")
-    parser.add_argument("--part", choices=("all", "solvers", "robustness"), default="all",
-                        help="solvers: primal_dual.md; robustness: robustness.md")
+    parser.add_argument("--part", choices=("all", "solvers", "robustness", "auto"), default="all",
+                        help="solvers: primal_dual.md; robustness: robustness.md; auto: auto.md")
     args = parser.parse_args()
     os.makedirs(args.out, exist_ok=True)
     if args.part in ("all", "solvers"):
         write(args.out, "primal_dual", "Primal-dual interior point", solvers(args.out, args.quick))
     if args.part in ("all", "robustness"):
         write(args.out, "robustness", "Issue 17's robustness cases", robustness(args.out, args.quick))
+    if args.part in ("all", "auto"):
+        write(args.out, "auto", "The default's hand-over", hand_over(args.out, args.quick))
+
+
+FIRST_ORDER = ["-petgran_solver", "projected_gradient"]
 
 
 def solvers(out, quick):
-    """The Coulomb form against the default and Clarabel by mesh, μ and tolerance."""
-    pd = ["-petgran_solver", "primal_dual"]
+    """The Coulomb form against the first-order path and Clarabel by mesh, μ and tolerance."""
+    pd = ["-petgran_solver", "primal_dual", "-petgran_pd_form", "coulomb"]
     rows = []
     for mesh, vertices in MESHES.items():
         if quick and mesh > 2:
             break
         sets = [f"mesh.vertices={vertices}"]
-        rows.append(run(f"mesh {mesh}, default, FB 1e-2", out, sets, ["-petgran_tol", "1e-2"]))
+        rows.append(run(f"mesh {mesh}, first-order, FB 1e-2", out, sets, FIRST_ORDER + ["-petgran_tol", "1e-2"]))
         rows.append(run(f"mesh {mesh}, primal-dual, FB 1e-6", out, sets, pd + ["-petgran_tol", "1e-6"]))
     if not quick:
         for mu in (0.1, 0.25):
@@ -160,12 +197,13 @@ def solvers(out, quick):
     rows.append(run("mesh 1, primal-dual, FB 1e-4", out, mesh1, pd + ["-petgran_tol", "1e-4"]))
     rows.append(run("mesh 1, Clarabel (Alg. 3), FB 1e-4", out, mesh1,
                     ["-petgran_solver", "interior_point", "-petgran_tol", "1e-4"]))
-    rows.append(run("mesh 1, default, FB 1e-4", out, mesh1, ["-petgran_tol", "1e-4"]))
+    rows.append(run("mesh 1, first-order, FB 1e-4", out, mesh1, FIRST_ORDER + ["-petgran_tol", "1e-4"]))
     hard = {"mu 1": ["rheology.mu=1.0"], "mu 0.9": ["rheology.mu=0.9"], "Re 1000": ["rheology.re=1000.0"],
             "Re 0.001": ["rheology.re=0.001"]}
     for label, sets in hard.items():
         rows.append(run(f"mesh 1, {label}, primal-dual, FB 1e-6", out, mesh1 + sets, pd + ["-petgran_tol", "1e-6"]))
-        rows.append(run(f"mesh 1, {label}, default, FB 1e-6", out, mesh1 + sets, ["-petgran_tol", "1e-6"]))
+        rows.append(run(f"mesh 1, {label}, first-order, FB 1e-6", out, mesh1 + sets,
+                        FIRST_ORDER + ["-petgran_tol", "1e-6"]))
     rows.append(run("mesh 1, primal-dual, FB 1e-6, 2 ranks", out, mesh1, pd + ["-petgran_tol", "1e-6"], ranks=2))
     return rows
 

@@ -202,16 +202,18 @@ def test_parallel_primal_dual_interior_point_is_the_serial_one(petsc_options):
     assert relative_difference(parallel, serial) < 1e-4
 
 
-def test_parallel_cadoux_form_is_the_serial_one(petsc_options):
-    """The Cadoux form on a nearly rigid silo (μ = 1) on two ranks (MUMPS
-    Cholesky) and on one (CHOLMOD): FB < 1e-8 in as many fixed-point
-    iterations, the same velocity."""
-    petsc_options.set("petgran_solver", "primal_dual")
-    petsc_options.set("petgran_pd_form", "cadoux")
+def test_parallel_hand_over_to_the_cadoux_form_is_the_serial_one(petsc_options):
+    """The default solver on a nearly rigid silo (μ = 1) at FB 1e-8: the
+    first-order path stagnates and hands over to the Cadoux form (the default
+    form at μ ≥ 0.9), on two ranks (MUMPS Cholesky) as on one (CHOLMOD):
+    FB < 1e-8 in as many fixed-point iterations, the same velocity."""
     petsc_options.set("petgran_tol", 1e-8)
     case = cases.load(CASES / "silo_creeping.toml", ["rheology.mu=1.0"])
     parallel, serial = solve_creeping(case, comm=WORLD), solve_creeping(case, comm=PETSc.COMM_SELF)
     assert parallel.statistics["ranks"] == WORLD.getSize()
+    for solution in (parallel, serial):
+        assert solution.statistics["primal_dual_form"] == "cadoux"
+        assert solution.statistics["handed_over"]["residual"] > 1e-8
     assert parallel.statistics["fischer_burmeister_residual"] < 1e-8
     assert abs(parallel.statistics["fixed_point_iterations"] - serial.statistics["fixed_point_iterations"]) <= 1
     assert relative_difference(parallel, serial) < 1e-5

@@ -156,6 +156,7 @@ def test_nearly_rigid_friction_stops_early_saying_why(petsc_options):
     """μ = 1: the Coulomb form stalls near FB 0.15 (a known limit, issue 17);
     it must stop well before its budget with the reason."""
     petsc_options.set("petgran_solver", "primal_dual")
+    petsc_options.set("petgran_pd_form", "coulomb")
     petsc_options.set("petgran_tol", 1e-6)
     with pytest.raises(ConvergenceError, match="primal-dual interior point did not converge.*(stagnated|step)"):
         solve_creeping(silo("rheology.mu=1.0"))

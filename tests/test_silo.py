@@ -225,6 +225,7 @@ def test_nearly_rigid_large_friction_is_solved_by_the_interior_point():
 def test_large_friction_stagnation_is_reported_early(petsc_options):
     """μ = 1 with the dual solver: the Cadoux map stops contracting; the
     loop must stop well before -petgran_max_it and name the remedy."""
+    petsc_options.set("petgran_solver", "projected_gradient")
     petsc_options.set("petgran_residual", "fischer_burmeister")
     petsc_options.set("petgran_tol", 1e-2)
     petsc_options.set("petgran_max_it", 200)

@@ -18,7 +18,7 @@ import numpy as np
 from petsc4py import PETSc
 
 from .. import meshes, options
-from ..errors import InputError
+from ..errors import ConvergenceError, InputError
 from ..fem import assembly, dirichlet, reference
 from ..linalg.delassus import delassus_operator, pc_name, solve, stiffened_delassus, velocity_solver
 from ..linalg.numbering import Numbering
@@ -28,12 +28,13 @@ from ..rheology.law import Law
 from ..solvers.cadoux import CadouxSolver, FOLD_HISTORY_COLUMNS, HISTORY_COLUMNS, StoppingTest
 from ..solvers.inner import inner_solver
 from ..solvers.interior_point import solve_primal
-from ..solvers.primal_dual import PrimalDualSolver
+from ..solvers.primal_dual import PrimalDualSolver, accepts
 
-SOLVERS = ("projected_gradient", "primal_dual", "interior_point")
-SOLVER = options.declare("petgran_", "solver", str, SOLVERS[0], "creeping-flow solver: the dual Cadoux fixed "
-                         "point with the TAO inner solver, petgran's primal-dual interior point on (u, lambda) "
-                         "(Bi = 0), or the primal SOCP (Alg. 3) with Clarabel", SOLVERS)
+SOLVERS = ("auto", "projected_gradient", "primal_dual", "interior_point")
+SOLVER = options.declare("petgran_", "solver", str, SOLVERS[0], "creeping-flow solver: auto (projected_gradient, "
+                         "handed over to primal_dual where it stops above the tolerance), the dual Cadoux fixed "
+                         "point with the TAO inner solver, petgran's primal-dual interior point on (u, lambda), "
+                         "or the primal SOCP (Alg. 3) with Clarabel", SOLVERS)
 
 
 @dataclass
@@ -176,6 +177,12 @@ class CreepingProblem:
     """The solver of ``-petgran_solver`` set up once on the
     :class:`DistributedSystem` (A, H, l, k) of this rank's ``disc`` and its
     ``numbering`` (:func:`distribute_case`); :meth:`solve` many times.
+    ``auto`` (the default) is the first-order path; a solve of it that stops
+    above the tolerance (stagnation or budget) is done again by the
+    primal-dual interior point, set up at the first such solve, where that
+    takes the law: the first-order path wins where it converges, the interior
+    point where it stagnates (tight tolerances, nearly rigid flows:
+    bench/primal_dual).
     ``scale``: the stress of a unit strain rate per constraint point of disc
     (η_r = 2/Re by default), the metric in which the law's residuals are
     measured.  ``stiffened``: where WΞW ≠ W, ADMM's λ-step through a second
@@ -203,6 +210,7 @@ class CreepingProblem:
             self.primal_dual = PrimalDualSolver(self.A, self.H, self.law, self.test, disc.stress_size)
             self.setup_products = self.setup_ksp_iterations = 0
         else:
+            self.primal_dual = None          # auto: set up at the first hand-over
             self._distribute(disc, system, rheology, scale, numbering)
             coordinates = partial(dof_coordinates, disc, numbering)    # (for an AMG only)
             self.ksp = velocity_solver(self.A, coordinates, system.ghosts)
@@ -244,6 +252,38 @@ class CreepingProblem:
             return self._interior_point(l, k)
         if self.kind == "primal_dual":
             return self._primal_dual(l, k)
+        if self.kind == "auto":
+            return self._auto(l, k, lam0)
+        return self._first_order(l, k, lam0)
+
+    def _auto(self, l, k, lam0):
+        """The first-order path, and the interior point where it stops above
+        the tolerance; the statistics of the one that converged, with the
+        first-order attempt's under ``handed_over``."""
+        start, (products, ksp_before) = time.perf_counter(), self._counts()
+        try:
+            return self._first_order(l, k, lam0)
+        except ConvergenceError as first:
+            if first.residual is None or not accepts(self.law):   # a failed velocity solve, or a law it refuses
+                raise
+            stopped = (f"the first-order solver stopped at {self.test.kind} residual {first.residual:.3e} after "
+                       f"{first.iterations} fixed-point iterations")
+            spent = {"solver": "projected_gradient", "residual": first.residual,
+                     "fixed_point_iterations": first.iterations,
+                     "delassus_products": self._counts()[0] - products,
+                     "ksp_iterations": self._counts()[1] - ksp_before, "seconds": time.perf_counter() - start}
+        if self.primal_dual is None:
+            self.primal_dual = PrimalDualSolver(self.A, self.H, self.law, self.test, self.disc.stress_size)
+        try:
+            velocity, stress, strain, statistics = self._primal_dual(l, k)
+        except ConvergenceError as then:
+            raise ConvergenceError(f"{stopped}; handed over to the primal-dual interior point "
+                                   f"({self.primal_dual.form} form): {then}") from None
+        statistics.update(handed_over=spent, delassus_products=spent["delassus_products"],
+                          seconds=statistics["seconds"] + spent["seconds"])
+        return velocity, stress, strain, statistics
+
+    def _first_order(self, l, k, lam0):
         numbering = self.numbering
         start = time.perf_counter()
         products, ksp_before = self._counts()
@@ -334,9 +374,9 @@ class CreepingProblem:
 
     def destroy(self):
         """What the set-up made (A and H are the system's: its owner destroys them)."""
-        if self.kind == "primal_dual":
+        if self.kind in ("primal_dual", "auto") and self.primal_dual:
             self.primal_dual.destroy()
-        elif self.kind != "interior_point":
+        if self.kind in ("projected_gradient", "auto"):
             stiffened = (self.inner.V, self.inner.V_context.ksp) if self.inner.V else ()
             for obj in (self.tao, self.W, self.ksp, *stiffened):
                 obj.destroy()

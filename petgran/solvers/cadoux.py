@@ -187,7 +187,8 @@ class Progress:
                       f"{self.best_it}) in {test.window} iterations; {advice}")
         return ConvergenceError(
             f"{self.name} did not converge: {stats.residual_kind} residual {stats.residual:.3e} > "
-            f"tolerance {test.tol:.1e} (-petgran_tol) after {stats.iterations} iterations{detail}; {advice}")
+            f"tolerance {test.tol:.1e} (-petgran_tol) after {stats.iterations} iterations{detail}; {advice}",
+            residual=stats.residual, iterations=stats.iterations)
 
 
 class CadouxSolver:

@@ -55,15 +55,18 @@ REFINEMENT = options.declare(PREFIX, "refinement", int, 2, "iterative refinement
 BOUNDARY_FRACTION = options.declare(PREFIX, "boundary_fraction", float, 0.99, "fraction of the step to the "
                                     "cone boundary taken, in (0, 1)")
 FORMS = ("coulomb", "cadoux")
+RIGID_FRICTION = 0.9         # the Cadoux form by default where mu >= this at every point (robustness.md)
 FORM = options.declare(PREFIX, "form", str, FORMS[0], "coulomb: problem (35) at once; cadoux: the fixed point on "
-                       "the De Saxce shift (Alg. 1) around the convex SOCQP at each shift", FORMS)
+                       "the De Saxce shift (Alg. 1) around the convex SOCQP at each shift", FORMS,
+                       shown_default=f"cadoux where mu >= {RIGID_FRICTION:g} at every point, else coulomb")
 INNER_GAP = options.declare(PREFIX, "inner_gap", float, 1e-14, "cadoux form: each SOCQP solved to this mean "
                             "complementarity (stress units squared) and fraction of its start's infeasibility")
 INNER_MAX_IT = 200           # interior-point iterations of one SOCQP solve
 INNER_FLOOR, INNER_WINDOW = 1e-10, 5    # a SOCQP solve that stalls below the floor ends there (_solved)
 SMALLEST_STEP = 1e-10        # a step this short means the iteration cannot go on
-ADVICE = ("loosen -petgran_tol; the Coulomb form stalls on fine meshes and at large mu (bench/primal_dual/notes.md): "
-          "the default solver, or -petgran_pd_form cadoux for nearly rigid flows")
+ADVICE = ("loosen -petgran_tol; measured stalls (bench/primal_dual/notes.md): the Coulomb form on fine meshes and "
+          "at mu >= 0.9, the Cadoux form between mu 0.6 and 0.8; the other -petgran_pd_form, or "
+          "-petgran_solver projected_gradient at a looser tolerance")
 
 
 def _mv(M, x):
@@ -236,22 +239,30 @@ class ShiftedPoints:
         pass
 
 
+def accepts(law):
+    """Whether the forms take the law: Coulomb's (Bi = 0 < μ) or Bingham's
+    (μ = 0 < Bi) at each point.  With both positive the yield set is K_μ plus
+    the Bi disc, whose flow rule the forms' cone pairs do not express
+    (measured: AC stalls at 3e-2, silo Mesh 1, μ 0.5, Bi 0.3, notes §13)."""
+    one_law = (law.mu > 0) != (law.bi > 0)
+    return law.comm.allreduce(bool(one_law.all()), op=MPI.LAND)
+
+
 class PrimalDualSolver:
     """Set up once over the distributed A, H (PETSc), the law at the owned
     points and a :class:`..cadoux.StoppingTest`; :meth:`solve` per (l, k).
     ``form`` (-petgran_pd_form): ``coulomb``, (35) at once; ``cadoux``,
     Alg. 1's fixed point on the shift around the convex SOCQP at each shift,
-    each solved to a complementarity below -petgran_pd_inner_gap."""
+    each solved to a complementarity below -petgran_pd_inner_gap (the
+    default where μ ≥ RIGID_FRICTION at every point)."""
 
     def __init__(self, A, H, law, test, stress_size):
         self.A, self.H, self.law, self.test = A, H, law, test
         self.comm = law.comm
-        self.form = options.read(FORM)
-        # Coulomb's law (Bi = 0 < μ) or Bingham's (μ = 0 < Bi) at each point: with both positive the
-        # yield set is K_μ + the Bi disc, whose flow rule the forms' cone pairs do not express (measured:
-        # AC stalls at 3e-2, silo Mesh 1, μ 0.5, Bi 0.3, bench/primal_dual/notes.md §13)
-        one_law = (law.mu > 0) != (law.bi > 0)
-        if not self.comm.allreduce(bool(one_law.all()), op=MPI.LAND):
+        # nearly rigid flows (silo μ ≥ 0.9) converge in the Cadoux form, where the Coulomb form stalls
+        rigid = self.comm.allreduce(bool((law.mu >= RIGID_FRICTION).all()), op=MPI.LAND)
+        self.form = options.read(FORM, default="cadoux" if rigid else "coulomb")
+        if not accepts(law):
             raise InputError("-petgran_solver primal_dual needs mu > 0 = Bi (Coulomb) or mu = 0 < Bi (Bingham) at "
                              "every point; use -petgran_solver projected_gradient or interior_point")
         if self.form == "cadoux" and not self.comm.allreduce(bool((law.mu > 0).all()), op=MPI.LAND):
@@ -330,7 +341,7 @@ class PrimalDualSolver:
         if not stats.converged:
             for vec in (u, lam, gamma):
                 vec.destroy()
-            raise progress.fail("", ADVICE)
+            raise progress.fail("", ADVICE if progress.stagnated else f"raise -petgran_max_it, or {ADVICE}")
         return stats, u, lam, gamma
 
     def _cadoux(self, l, k):
