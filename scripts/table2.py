@@ -42,7 +42,7 @@ PAPER = {"mosek": (71, 116, 564, 6281), "mosek_its": (100, 29, 23, 17),
 DEFAULT = "default (folded admm)"
 CADOUX = {"petgran_inner_fold": "0"}           # the Cadoux loop from the first solve
 SOLVERS = {
-    DEFAULT: {},
+    DEFAULT: {"petgran_solver": "projected_gradient"},   # (auto hands over where it stagnates: not in this table)
     "apgd, Cadoux loop (previous default)": CADOUX,
     "apgd, Cadoux loop, inner factor 0.5": dict(CADOUX, petgran_inner_factor="0.5"),
     "apgd, Cadoux loop, warm start previous": dict(CADOUX, petgran_warm_start="previous"),
