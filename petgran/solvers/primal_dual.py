@@ -2,7 +2,7 @@
 
 With Bi = 0 < μ the law at a point (13, Corollary 1) is Coulomb's law with
 the pressure as normal force: λ_N ≥ 0 ⟂ γ_N ≥ 0, and λ_T = −μλ_N γ_T/‖γ_T‖
-where γ_T ≠ 0, ‖λ_T‖ ≤ μλ_N.  The **Coulomb form** (default) solves
+where γ_T ≠ 0, ‖λ_T‖ ≤ μλ_N.  The **Coulomb form** (default below μ 0.9) solves
 problem (35) at once, no Cadoux loop: over the Lorentz cone L = {x_0 ≥
 ‖x_T‖} the law is a second-order-cone complementarity without the De Saxcé
 shift (Kanno, Martins & Pinto da Costa 2006), with a free unknown t per point:
@@ -38,7 +38,8 @@ serial, MUMPS on several ranks), each SOCQP solved from a cold start to
 It is Clarabel's Alg. 3 (:mod:`.interior_point`) with petgran's linear
 algebra, distributed: nearly rigid flows (the silo at μ = 1) converge in two
 iterations; at μ = 0.5 the fixed point is linear and the Coulomb form faster;
-between (silo μ 0.6–0.8, or 0.9 on Mesh 3) it stagnates.
+between (silo μ 0.6–0.8, or 0.9 on Mesh 3) it stagnates.  It is the default
+form where μ ≥ RIGID_FRICTION at every point.
 Coulomb's law (Bi = 0 < μ) in both forms, Bingham's (μ = 0 < Bi) in the Coulomb
 form, not both at one point.
 """
