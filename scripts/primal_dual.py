@@ -13,11 +13,12 @@ converges there (the Cadoux form at μ = 0.9 and 1, the Coulomb form on
 Bingham silos and a jittered Bingham Poiseuille; Meshes 1-3, two ranks on
 Mesh 1) beside the first-order path and Clarabel; then the default
 (``auto``: the first-order path handed over to the interior point where it
-stagnates) beside both alone.  Writes OUT/primal_dual.md and .json: per run the
+stagnates) beside both alone; friction with cohesion (μ = 0.5, Bi = 0.1-0.3).
+Writes OUT/primal_dual.md and .json: per run the
 iterations, the factorisations, Delassus products or Clarabel iterations,
 the solve time and the residual reached, or why it stopped (robustness
-rows in OUT/robustness.md, the default's in OUT/auto.md; --part picks one
-table).  --quick: Meshes 1-2
+rows in OUT/robustness.md, the default's in OUT/auto.md, cohesion's in
+OUT/cohesion.md; --part picks one table).  --quick: Meshes 1-2
 only.
 """
 import argparse
@@ -134,6 +135,24 @@ def hand_over(out, quick):
     return rows
 
 
+def cohesion(out, quick):
+    """Friction with cohesion (μ = 0.5, Bi = 0.1, 0.2, 0.3) at AC 1e-6 by the
+    Coulomb form on Meshes 1-3, beside the first-order path (AC 1e-6) and
+    Clarabel (AC 1e-4) on Mesh 1."""
+    ac = ["-petgran_residual", "alart_curnier"]
+    rows = []
+    for bi in (0.1, 0.2, 0.3):
+        law = [f"rheology.bi={bi}"]
+        for mesh in (m for m in MESHES if not (quick and m > 2)):
+            rows.append(run(f"mesh {mesh}, Bi {bi}, primal-dual, AC 1e-6", out, [f"mesh.vertices={MESHES[mesh]}"] + law,
+                            ["-petgran_solver", "primal_dual", "-petgran_tol", "1e-6"] + ac))
+        mesh1 = [f"mesh.vertices={MESHES[1]}"] + law
+        rows.append(run(f"mesh 1, Bi {bi}, first-order, AC 1e-6", out, mesh1, FIRST_ORDER + ["-petgran_tol", "1e-6"] + ac))
+        rows.append(run(f"mesh 1, Bi {bi}, Clarabel (Alg. 3), AC 1e-4", out, mesh1,
+                        ["-petgran_solver", "interior_point", "-petgran_tol", "1e-4"] + ac))
+    return rows
+
+
 def table(rows):
     lines = ["| run | ranks | solver | iterations | factorisations / products / IP iterations | solve (s) | "
              "residual reached | status |",
@@ -164,8 +183,9 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="bench/primal_dual")
     parser.add_argument("--quick", action="store_true", help="Meshes 1-2 only")
-    parser.add_argument("--part", choices=("all", "solvers", "robustness", "auto"), default="all",
-                        help="solvers: primal_dual.md; robustness: robustness.md; auto: auto.md")
+    parser.add_argument("--part", choices=("all", "solvers", "robustness", "auto", "cohesion"), default="all",
+                        help="solvers: primal_dual.md; robustness: robustness.md; auto: auto.md; "
+                             "cohesion: cohesion.md")
     args = parser.parse_args()
     os.makedirs(args.out, exist_ok=True)
     if args.part in ("all", "solvers"):
@@ -174,6 +194,8 @@ def main():
         write(args.out, "robustness", "Issue 17's robustness cases", robustness(args.out, args.quick))
     if args.part in ("all", "auto"):
         write(args.out, "auto", "The default's hand-over", hand_over(args.out, args.quick))
+    if args.part in ("all", "cohesion"):
+        write(args.out, "cohesion", "Friction with cohesion", cohesion(args.out, args.quick))
 
 
 FIRST_ORDER = ["-petgran_solver", "projected_gradient"]

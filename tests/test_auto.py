@@ -54,10 +54,3 @@ def test_when_both_stop_the_message_tells_both():
                        r"fixed-point iterations; handed over to the primal-dual interior point \(coulomb form\): "
                        r".*after 1 iterations; raise -petgran_max_it"):
         solve(tol=1e-6, max_it=1)
-
-
-def test_no_hand_over_where_the_interior_point_refuses_the_law():
-    """μ > 0 and Bi > 0 at a point: the first-order path's failure stands."""
-    with pytest.raises(ConvergenceError, match="fixed point did not converge") as info:
-        solve("rheology.bi=0.3", residual="alart_curnier", tol=1e-6, max_it=1)
-    assert "handed over" not in str(info.value)

@@ -13,7 +13,7 @@ from conftest import CASES, OptionsGuard
 from petgran.errors import ConvergenceError, InputError
 from petgran.io import case as cases
 from petgran.problems.creeping import solve_creeping
-from petgran.solvers.primal_dual import (INNER_WINDOW, PrimalDualSolver, ShiftedPoints, inside_step,
+from petgran.solvers.primal_dual import (INNER_WINDOW, PrimalDualSolver, ShiftedPoints, accepts, inside_step,
                                         nesterov_todd, step_to_boundary)
 
 SILO = CASES / "silo_creeping.toml"
@@ -27,10 +27,12 @@ def silo(*overrides):
 
 
 @functools.lru_cache(maxsize=None)
-def solve(*overrides, solver="primal_dual", tol=1e-6, form="coulomb"):
+def solve(*overrides, solver="primal_dual", tol=1e-6, form="coulomb", residual=None):
     guard = OptionsGuard()
     guard.set("petgran_solver", solver)
     guard.set("petgran_tol", tol)
+    if residual:
+        guard.set("petgran_residual", residual)
     if solver == "primal_dual":
         guard.set("petgran_pd_form", form)
     try:
@@ -191,19 +193,35 @@ def test_a_bingham_silo_converges_to_the_clarabel_velocity():
     assert relative_difference(ours.velocity, clarabel.velocity) < 1e-3
 
 
-def test_friction_and_cohesion_at_one_point_are_refused_with_the_remedy(petsc_options):
-    petsc_options.set("petgran_solver", "primal_dual")
-    petsc_options.set("petgran_residual", "alart_curnier")
-    with pytest.raises(InputError, match="mu > 0 = Bi .*or mu = 0 < Bi.*projected_gradient"):
-        solve_creeping(silo("rheology.mu=0.5", "rheology.bi=0.3"))
+def test_friction_and_cohesion_converge_to_the_clarabel_velocity():
+    """μ = 0.5, Bi = 0.2: the yield set K_μ plus the Bi disc as two cone
+    pairs per point (measured: AC < 1e-6 in 33 iterations, 1.8 s; Clarabel
+    13 s to AC 1e-3, 40 s to 1e-4, velocities 3.7e-3 and 4.2e-4 apart)."""
+    ours = solve("rheology.bi=0.2", residual="alart_curnier")
+    stats = ours.statistics
+    assert stats["alart_curnier_residual"] < 1e-6 and stats["fixed_point_iterations"] <= ITERATION_BOUND
+    clarabel = solve("rheology.bi=0.2", solver="interior_point", tol=1e-3, residual="alart_curnier")
+    assert relative_difference(ours.velocity, clarabel.velocity) < 1e-2
 
 
-def test_the_cadoux_form_refuses_frictionless_points_with_the_remedy(petsc_options):
+def test_one_law_at_every_point():
+    """Coulomb's or Bingham's at each point, or friction and cohesion at
+    every point; a mixture of cohesive and cohesionless points, or a point
+    with neither (Newtonian), is refused."""
+    def law(mu, bi):
+        return types.SimpleNamespace(mu=np.array(mu), bi=np.array(bi), comm=MPI.COMM_SELF)
+    assert accepts(law([0.5, 0.5], [0.0, 0.0])) and accepts(law([0.0, 0.0], [0.3, 0.3]))
+    assert accepts(law([0.5, 0.0], [0.0, 0.3])) and accepts(law([0.5, 0.5], [0.3, 0.3]))
+    assert not accepts(law([0.5, 0.5], [0.0, 0.3])) and not accepts(law([0.5, 0.0], [0.0, 0.0]))
+
+
+@pytest.mark.parametrize("law", [("rheology.mu=0.0", "rheology.bi=0.5"), ("rheology.bi=0.2",)])
+def test_the_cadoux_form_refuses_cohesion_or_no_friction_with_the_remedy(petsc_options, law):
     petsc_options.set("petgran_solver", "primal_dual")
     petsc_options.set("petgran_pd_form", "cadoux")
     petsc_options.set("petgran_residual", "alart_curnier")
-    with pytest.raises(InputError, match="cadoux needs mu > 0.*coulomb"):
-        solve_creeping(silo("rheology.mu=0.0", "rheology.bi=0.5"))
+    with pytest.raises(InputError, match="cadoux needs mu > 0 = Bi.*coulomb"):
+        solve_creeping(silo(*law))
 
 
 def test_bad_options_are_refused(petsc_options):

@@ -40,8 +40,9 @@ algebra, distributed: nearly rigid flows (the silo at μ = 1) converge in two
 iterations; at μ = 0.5 the fixed point is linear and the Coulomb form faster;
 between (silo μ 0.6–0.8, or 0.9 on Mesh 3) it stagnates.  It is the default
 form where μ ≥ RIGID_FRICTION at every point.
-Coulomb's law (Bi = 0 < μ) in both forms, Bingham's (μ = 0 < Bi) in the Coulomb
-form, not both at one point.
+Coulomb's law (Bi = 0 < μ) in both forms, Bingham's (μ = 0 < Bi) and friction
+with cohesion (μ > 0, Bi > 0 at every point: the yield set K_μ plus the Bi
+disc, two cone pairs per point) in the Coulomb form.
 """
 import numpy as np
 from mpi4py import MPI
@@ -202,6 +203,74 @@ class CoulombPoints:
         self.t += alpha * dt
 
 
+class CohesivePoints:
+    """Friction and cohesion at every point (μ > 0 and Bi > 0): the yield set
+    is K_μ plus the disc ‖λ_T‖ ≤ Bi, so λ = λ_c + (0, λ_b) with a Coulomb part
+    λ_c (its pairs as in :class:`CoulombPoints`) and a Bingham part λ_b ∈ R^{s-1}
+    whose pair y_b = (Bi, λ_b) ⟂ z_b = (t_b, ξγ_T) shares γ_T: both parts
+    flow along −γ_T, or γ_T = 0 (Clarabel's (42) in cone pairs).  Three
+    pairs per point; the cone rows are the Coulomb pairs, then the Bingham ones."""
+    pairs = 3
+
+    def __init__(self, xi, mu, bi):
+        self.xi, self.mu, self.bi = xi, mu, bi
+
+    def start(self, g):
+        n, s = g.shape
+        self.t = np.tile(self.xi * np.linalg.norm(g[:, 1:], axis=1) + 1.0, 2)
+        self.lam_b = np.zeros((n, s - 1))
+        e = np.eye(s)[0]
+        return np.ones(n), np.ones(n), np.tile(e, (2 * n, 1)), np.tile(e, (2 * n, 1))
+
+    def definitions(self, lam, g, a, b, y, z):
+        """Residuals of a = λ_N, b = ξγ_N, y_c = Gλ_c, y_b = (Bi, λ_b), z = (t, ξγ_T)."""
+        n = len(a)
+        r_y = np.empty_like(y)
+        r_y[:n, 0] = y[:n, 0] - self.mu * lam[:, 0]
+        r_y[:n, 1:] = y[:n, 1:] - (lam[:, 1:] - self.lam_b)
+        r_y[n:, 0] = y[n:, 0] - self.bi
+        r_y[n:, 1:] = y[n:, 1:] - self.lam_b
+        xi_g = self.xi[:, None] * g
+        r_z = z - np.concatenate([xi_g, xi_g])
+        r_z[:, 0] = z[:, 0] - self.t
+        return a - lam[:, 0], b - xi_g[:, 0], r_y, r_z
+
+    def pointwise(self, theta, Q, P_a, P_y, dg):
+        """δλ, and (δt, δλ_b), from the linearised equations given δγ:
+        δλ_N + θξδγ_N = P_a, (μδλ_N, δλ_c,T) + Q_c (δt_c, ξδγ_T) = P_y,c and
+        (0, δλ_b) + Q_b (δt_b, ξδγ_T) = P_y,b."""
+        n = len(dg)
+        xi, mu = self.xi, self.mu
+        xi_gt = xi[:, None] * dg[:, 1:]
+        dlam = np.empty_like(dg)
+        dlam[:, 0] = P_a - theta * xi * dg[:, 0]
+        first = np.concatenate([mu * dlam[:, 0], np.zeros(n)])       # (δy)_0 but for Q: μδλ_N, then 0
+        gt2 = np.concatenate([xi_gt, xi_gt])
+        dt = (P_y[:, 0] - first - np.sum(Q[:, 0, 1:] * gt2, axis=1)) / Q[:, 0, 0]
+        tangential = P_y[:, 1:] - Q[:, 1:, 0] * dt[:, None] - _mv(Q[:, 1:, 1:], gt2)
+        dlam[:, 1:] = tangential[:n] + tangential[n:]
+        return dlam, (dt, tangential[n:])
+
+    def directions(self, dlam, dt, dg, r):
+        r_a, r_b, r_y, r_z = r
+        n = len(dg)
+        dt, dlam_b = dt
+        dy = np.empty_like(r_y)
+        dy[:n, 0] = self.mu * dlam[:, 0]
+        dy[:n, 1:] = dlam[:, 1:] - dlam_b
+        dy[n:, 0] = 0.0
+        dy[n:, 1:] = dlam_b
+        xi_g = self.xi[:, None] * dg
+        dz = np.concatenate([xi_g, xi_g])
+        dz[:, 0] = dt
+        return dlam[:, 0] - r_a, xi_g[:, 0] - r_b, dy - r_y, dz - r_z
+
+    def move(self, alpha, dt):
+        dt, dlam_b = dt
+        self.t += alpha * dt
+        self.lam_b += alpha * dlam_b
+
+
 class ShiftedPoints:
     """The SOCQP (37) at a frozen De Saxcé shift s: y = Gλ ∈ L ⟂ z = (ξ(γ_N +
     s)/μ, ξγ_T) ∈ L, i.e. λ ∈ K_μ ⟂ γ + (s; 0) ∈ K_{1/μ} (Lemma 1), G =
@@ -240,13 +309,15 @@ class ShiftedPoints:
         pass
 
 
+def _everywhere(law, flags):
+    return law.comm.allreduce(bool(np.all(flags)), op=MPI.LAND)
+
+
 def accepts(law):
-    """Whether the forms take the law: Coulomb's (Bi = 0 < μ) or Bingham's
-    (μ = 0 < Bi) at each point.  With both positive the yield set is K_μ plus
-    the Bi disc, whose flow rule the forms' cone pairs do not express
-    (measured: AC stalls at 3e-2, silo Mesh 1, μ 0.5, Bi 0.3, notes §13)."""
-    one_law = (law.mu > 0) != (law.bi > 0)
-    return law.comm.allreduce(bool(one_law.all()), op=MPI.LAND)
+    """Whether the Coulomb form takes the law: one law at every point,
+    Coulomb's (Bi = 0 < μ), Bingham's (μ = 0 < Bi) or both (μ > 0, Bi > 0)."""
+    mu, bi = law.mu > 0, law.bi > 0
+    return _everywhere(law, mu != bi) or _everywhere(law, mu & bi)
 
 
 class PrimalDualSolver:
@@ -261,14 +332,17 @@ class PrimalDualSolver:
         self.A, self.H, self.law, self.test = A, H, law, test
         self.comm = law.comm
         # nearly rigid flows (silo μ ≥ 0.9) converge in the Cadoux form, where the Coulomb form stalls
-        rigid = self.comm.allreduce(bool((law.mu >= RIGID_FRICTION).all()), op=MPI.LAND)
-        self.form = options.read(FORM, default="cadoux" if rigid else "coulomb")
+        frictional = _everywhere(law, (law.mu > 0) & (law.bi == 0))
+        self.form = options.read(FORM, default="cadoux" if frictional and _everywhere(law, law.mu >= RIGID_FRICTION)
+                                 else "coulomb")
         if not accepts(law):
-            raise InputError("-petgran_solver primal_dual needs mu > 0 = Bi (Coulomb) or mu = 0 < Bi (Bingham) at "
-                             "every point; use -petgran_solver projected_gradient or interior_point")
-        if self.form == "cadoux" and not self.comm.allreduce(bool((law.mu > 0).all()), op=MPI.LAND):
-            raise InputError("-petgran_pd_form cadoux needs mu > 0 at every point (the shift's cone "
-                             "K_1/mu); mu = 0 (Bingham) converges with the default -petgran_pd_form coulomb")
+            raise InputError("-petgran_solver primal_dual needs one law at every point: mu > 0 = Bi (Coulomb), "
+                             "mu = 0 < Bi (Bingham) or mu > 0, Bi > 0 at all; use -petgran_solver "
+                             "projected_gradient")
+        if self.form == "cadoux" and not frictional:
+            raise InputError("-petgran_pd_form cadoux needs mu > 0 = Bi at every point (the shift's cone "
+                             "K_1/mu); Bi > 0 converges with -petgran_pd_form coulomb")
+        self.cohesive = _everywhere(law, (law.mu > 0) & (law.bi > 0))
         self.refinement = options.read(REFINEMENT)
         self.fraction = options.read(BOUNDARY_FRACTION)
         self.inner_gap = options.read(INNER_GAP)
@@ -334,7 +408,8 @@ class PrimalDualSolver:
         if self.form == "coulomb":
             progress = Progress("primal-dual interior point", self.test)
             factorisations = self.factorisations
-            u, lam, gamma = self._interior_point(l, k, CoulombPoints(self.law.xi, self.law.mu, self.law.bi), progress)
+            points = (CohesivePoints if self.cohesive else CoulombPoints)(self.law.xi, self.law.mu, self.law.bi)
+            u, lam, gamma = self._interior_point(l, k, points, progress)
         else:
             progress, factorisations, (u, lam, gamma) = self._cadoux(l, k)
         stats = progress.stats
@@ -426,13 +501,13 @@ class PrimalDualSolver:
                     return points.pointwise(theta, Q, P_a, P_y, dg)
 
                 # δλ = c − D δγ is affine in δγ: D column by column
-                zero, none = np.zeros((n, s)), np.zeros(len(a))
-                c0, _ = pointwise(none, zero, zero)
+                zero, none, cones = np.zeros((n, s)), np.zeros(len(a)), np.zeros_like(y)
+                c0, _ = pointwise(none, cones, zero)
                 D = np.empty((n, s, s))
                 for j in range(s):
                     unit = zero.copy()
                     unit[:, j] = 1.0
-                    D[:, :, j] = c0 - pointwise(none, zero, unit)[0]
+                    D[:, :, j] = c0 - pointwise(none, cones, unit)[0]
                 self._factor(D)
 
                 def newton_step(p_a, p_y):
