@@ -9,7 +9,7 @@ DEBIAN_PACKAGES := python3-petsc4py python3-mpi4py python3-h5py python3-h5py-mpi
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 OUT ?= out
 
-.PHONY: setup test test-serial test-mpi case-poiseuille case-silo case-silo-contrast case-silo-fields case-bagnold case-cylinder bench-inertial convergence bench-table2 bench-fig15 bench-robustness bench-linear bench-primal-dual bench-parallel clean
+.PHONY: setup test test-serial test-mpi case-poiseuille case-silo case-silo-contrast case-silo-fields case-bagnold case-cylinder bench-inertial convergence bench-table2 bench-fig15 bench-tight bench-robustness bench-linear bench-primal-dual bench-parallel clean
 
 setup: $(VENV)/.installed
 
@@ -94,6 +94,17 @@ bench-table2 bench-fig15: setup
 	$(if $(QUICK),,$(PY) scripts/table2.py --out bench --meshes 4 --solvers $(VARIANTS) --ref-solver none --sweep --append)
 	$(if $(QUICK),,$(PY) scripts/table2.py --out bench --meshes 3 --solvers $(VARIANTS) "interior point (Clarabel)" \
 	  --ref-solver interior_point --ref-tol 2e-3 --ref-cache $(OUT)/references --sweep --default-tols 5e-3 --append)
+
+# Table 2's work-precision to FB 1e-8 (issue 17): every method on Meshes 1-2 at FB 1e-2 ... 1e-8 (about
+# 30 minutes); references: the Coulomb form at FB 5e-7 (Mesh 1) and at 1.5e-4 (Mesh 2, where it stalls
+# near 1.4e-4 and nothing here gets lower at mu = 0.5); Clarabel on Mesh 1 only (minutes per run on Mesh 2)
+TIGHT := "default (folded admm)" "primal-dual, Coulomb form" "primal-dual, Cadoux form (30 iterations at most)"
+bench-tight: setup
+	$(PY) scripts/table2.py --out bench/tight --meshes 1 --solvers $(TIGHT) "interior point (Clarabel)" \
+	  --tol 1e-8 --sweep 1e-2 1e-3 1e-4 1e-6 --sweep-solvers $(TIGHT) "interior point (Clarabel)" \
+	  --ref-solver primal_dual --ref-tol 5e-7 --ranks 0
+	$(PY) scripts/table2.py --out bench/tight --meshes 2 --solvers $(TIGHT) --tol 1e-8 --sweep 1e-2 1e-3 1e-4 1e-6 \
+	  --sweep-solvers $(TIGHT) --ref-solver primal_dual --ref-tol 1.5e-4 --ranks 0 --append
 
 # Delassus products over families of nearby silo meshes, tolerances and inner factors: the default
 # (about 10 min), and the Cadoux loop alone (the previous default, about 30 min)

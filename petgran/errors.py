@@ -7,8 +7,9 @@ class InputError(ValueError):
 
 class ConvergenceError(RuntimeError):
     """A solver that stopped without reaching its tolerance; the message says
-    why; ``residual`` and ``iterations``: where it stopped, when known."""
+    why; ``residual``, ``iterations`` and ``history`` (rows of iteration,
+    seconds, residual): where it stopped and how it got there, when known."""
 
-    def __init__(self, message, residual=None, iterations=None):
+    def __init__(self, message, residual=None, iterations=None, history=None):
         super().__init__(message)
-        self.residual, self.iterations = residual, iterations
+        self.residual, self.iterations, self.history = residual, iterations, history

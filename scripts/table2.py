@@ -52,6 +52,10 @@ SOLVERS = {
     "spg, Cadoux loop": dict(CADOUX, petgran_inner_method="spg"),
     "pg, Cadoux loop": dict(CADOUX, petgran_inner_method="pg"),
     "interior point (Clarabel)": {"petgran_solver": "interior_point"},
+    "primal-dual, Coulomb form": {"petgran_solver": "primal_dual", "petgran_pd_form": "coulomb"},
+    # linear at mu = 0.5 (bench/primal_dual/notes.md §13): a budget, or Mesh 2 runs for an hour
+    "primal-dual, Cadoux form (30 iterations at most)": {"petgran_solver": "primal_dual", "petgran_pd_form": "cadoux",
+                                                         "petgran_max_it": "30"},
 }
 
 
@@ -89,7 +93,8 @@ def main():
     parser.add_argument("--out", default="bench")
     parser.add_argument("--quick", action="store_true", help="the two coarsest meshes only")
     parser.add_argument("--meshes", type=int, nargs="*", help="mesh numbers to run (default: all, or 1 2)")
-    parser.add_argument("--ref-solver", default="interior_point", choices=("interior_point", "projected_gradient", "none"),
+    parser.add_argument("--ref-solver", default="interior_point",
+                        choices=("interior_point", "projected_gradient", "primal_dual", "none"),
                         help="solver of the reference run")
     parser.add_argument("--solvers", nargs="*", choices=tuple(SOLVERS), help="solvers to run (default: all)")
     parser.add_argument("--append", action="store_true",
@@ -101,6 +106,8 @@ def main():
     parser.add_argument("--max-it", type=int, default=2000)
     parser.add_argument("--sweep", type=float, nargs="*", default=[1e-1, 1e-3],
                         help="extra tolerances for the work-precision plot (default and interior point)")
+    parser.add_argument("--sweep-solvers", nargs="*", choices=tuple(SOLVERS),
+                        default=[DEFAULT, "interior point (Clarabel)"], help="the solvers --sweep runs")
     parser.add_argument("--default-tols", type=float, nargs="*", default=[],
                         help="extra tolerances for the default solver alone")
     parser.add_argument("--ranks", type=int, default=2, help="MPI ranks of the parallel run (0: none)")
@@ -121,8 +128,7 @@ def main():
             reference = f"{args.ref_solver.replace('_', ' ')}, FB < {args.ref_tol:g}"
         chosen = args.solvers or tuple(SOLVERS)
         runs = [(name, SOLVERS[name], args.tol) for name in chosen]
-        runs += [(name, SOLVERS[name], tol) for tol in args.sweep
-                 for name in (DEFAULT, "interior point (Clarabel)") if name in chosen]
+        runs += [(name, SOLVERS[name], tol) for tol in args.sweep for name in args.sweep_solvers if name in chosen]
         runs += [(DEFAULT, SOLVERS[DEFAULT], tol) for tol in args.default_tols if DEFAULT in chosen]
         for name, settings, tol in runs:
             row = {"mesh": index + 1, "vertices": disc.mesh.p.shape[1],
@@ -132,7 +138,8 @@ def main():
             try:
                 sol, seconds = solve(case, dict(common, petgran_tol=str(tol), **settings))
             except ConvergenceError as err:
-                row.update(status=f"not converged: {err}")
+                # the history of a loop that stopped short, for fig15 (none if something else failed)
+                row.update(status=f"not converged: {err}", history=_labelled(err.history))
                 rows.append(row)
                 print(f"{label} {err}", flush=True)
                 continue
@@ -154,6 +161,13 @@ def main():
             rows.append(parallel_row(args, vertices, serial, ref))
     rows.sort(key=lambda r: r["mesh"])       # stable: each mesh keeps its run order
     write(args, rows)
+
+
+def _labelled(history):
+    """A ConvergenceError's history rows as the statistics' labelled columns."""
+    if not history:
+        return None
+    return {name: [row[i] for row in history] for i, name in enumerate(("iteration", "seconds", "residual"))}
 
 
 class Reference:
@@ -253,7 +267,8 @@ def write(args, rows):
                   default=lambda value: value.item())      # numpy scalars
     lines = ["# Table 2: creeping silo, P2-P1d, mu = 0.5, Re = 1, Bi = 0 (§6.4)", "",
              f"Machine: {info['cpu']}, {info['cores']} cores ({info['node']}); one process unless "
-             "the solver says mpiexec.  Command: `make bench-table2` (`scripts/table2.py`).  "
+             "the solver says mpiexec.  Command: `make bench-table2` (bench/) or `make bench-tight` (bench/tight/), "
+             "the Makefile's lines of `scripts/table2.py`.  "
              "Stopping test: Fischer-Burmeister residual (max over points, stress units) below the "
              "FB tol column.  Velocity error: max-norm, relative, against the reference run of the "
              "last column.  Seconds: assembly + set-up + solve.  One linear solve: the "
@@ -296,14 +311,16 @@ def plot(args, rows, info):
     measured = [r for r in ok if r["velocity_error"] is not None]
     meshes_run = sorted({r["mesh"] for r in ok})[:2]
     fig, axes = plt.subplots(1, len(meshes_run), figsize=(6 * len(meshes_run), 4.5), squeeze=False)
+    curves = [r for r in rows if r.get("history")]            # converged or not
     for ax, m in zip(axes[0], meshes_run):
         ax.set_prop_cycle(color=plt.cm.tab20(np.linspace(0.0, 1.0, 20)))     # more solvers than tab10
-        for r in (r for r in ok if r["mesh"] == m and r["tol"] == args.tol):
+        for r in (r for r in curves if r["mesh"] == m and r["tol"] == args.tol):
             # the fold's outer tests between the fixed point's own iterations
             history, fold = r["history"], r.get("fold_history") or {"seconds": [], "residual": []}
             curve = sorted(zip(history["seconds"] + fold["seconds"], history["residual"] + fold["residual"]))
-            ax.loglog([t for t, _ in curve], [res for _, res in curve], marker=".", label=r["solver"])
-        ax.set(title=f"Mesh {m}", xlabel="wall time of the fixed point (s, log)",
+            ax.loglog([t for t, _ in curve], [res for _, res in curve], marker=".",
+                      label=r["solver"] + ("" if r["status"] == "ok" else " (stopped)"))
+        ax.set(title=f"Mesh {m}", xlabel="wall time of the solver's loop (s, log)",
                ylabel="Fischer-Burmeister residual (max over points)")
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8)

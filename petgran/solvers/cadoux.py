@@ -188,7 +188,7 @@ class Progress:
         return ConvergenceError(
             f"{self.name} did not converge: {stats.residual_kind} residual {stats.residual:.3e} > "
             f"tolerance {test.tol:.1e} (-petgran_tol) after {stats.iterations} iterations{detail}; {advice}",
-            residual=stats.residual, iterations=stats.iterations)
+            residual=stats.residual, iterations=stats.iterations, history=stats.history)
 
 
 class CadouxSolver:
