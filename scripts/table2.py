@@ -309,9 +309,9 @@ def plot(args, rows, info):
     import matplotlib.pyplot as plt
     ok = [r for r in rows if r["status"] == "ok"]
     measured = [r for r in ok if r["velocity_error"] is not None]
-    meshes_run = sorted({r["mesh"] for r in ok})[:2]
-    fig, axes = plt.subplots(1, len(meshes_run), figsize=(6 * len(meshes_run), 4.5), squeeze=False)
     curves = [r for r in rows if r.get("history")]            # converged or not
+    meshes_run = sorted({r["mesh"] for r in curves})[:2] or [None]
+    fig, axes = plt.subplots(1, len(meshes_run), figsize=(6 * len(meshes_run), 4.5), squeeze=False)
     for ax, m in zip(axes[0], meshes_run):
         ax.set_prop_cycle(color=plt.cm.tab20(np.linspace(0.0, 1.0, 20)))     # more solvers than tab10
         for r in (r for r in curves if r["mesh"] == m and r["tol"] == args.tol):

@@ -38,6 +38,19 @@ def test_table2_writes_rows_figures_and_errors(tmp_path, reference):
     assert len(line.strip("|").split("|")) == 19
 
 
+def test_a_stopped_loop_keeps_its_history_for_fig15(tmp_path):
+    env = subprocess_env()
+    done = subprocess.run([sys.executable, "scripts/table2.py", "--out", str(tmp_path), "--meshes", "1",
+                           "--solvers", "primal-dual, Coulomb form", "--ranks", "0", "--sweep", "--ref-solver",
+                           "none", "--tol", "1e-8", "--max-it", "3"],
+                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    (row,) = json.loads((tmp_path / "table2.json").read_text())["rows"]
+    assert row["status"].startswith("not converged") and "after 3 iterations" in row["status"]
+    assert row["history"]["iteration"] == [0, 1, 2, 3] and min(row["history"]["residual"]) > 1e-8
+    assert (tmp_path / "fig15.png").stat().st_size > 0
+
+
 def test_table2_reference_cache_is_written_then_read(tmp_path):
     cache = tmp_path / "refs"
     args = ("--ref-solver", "projected_gradient", "--ref-tol", "1e-3", "--ref-cache", str(cache))
