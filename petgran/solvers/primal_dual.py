@@ -244,17 +244,17 @@ class CohesivePoints:
         xi_gt = xi[:, None] * dg[:, 1:]
         dlam = np.empty_like(dg)
         dlam[:, 0] = P_a - theta * xi * dg[:, 0]
-        first = np.concatenate([mu * dlam[:, 0], np.zeros(n)])       # (δy)_0 but for Q: μδλ_N, then 0
+        first = np.concatenate([mu * dlam[:, 0], np.zeros(n)])       # (Gδλ_c)_0 = μδλ_N; Bi fixed: 0
         gt2 = np.concatenate([xi_gt, xi_gt])
         dt = (P_y[:, 0] - first - np.sum(Q[:, 0, 1:] * gt2, axis=1)) / Q[:, 0, 0]
         tangential = P_y[:, 1:] - Q[:, 1:, 0] * dt[:, None] - _mv(Q[:, 1:, 1:], gt2)
         dlam[:, 1:] = tangential[:n] + tangential[n:]
         return dlam, (dt, tangential[n:])
 
-    def directions(self, dlam, dt, dg, r):
+    def directions(self, dlam, extra, dg, r):
         r_a, r_b, r_y, r_z = r
         n = len(dg)
-        dt, dlam_b = dt
+        dt, dlam_b = extra
         dy = np.empty_like(r_y)
         dy[:n, 0] = self.mu * dlam[:, 0]
         dy[:n, 1:] = dlam[:, 1:] - dlam_b
@@ -265,8 +265,8 @@ class CohesivePoints:
         dz[:, 0] = dt
         return dlam[:, 0] - r_a, xi_g[:, 0] - r_b, dy - r_y, dz - r_z
 
-    def move(self, alpha, dt):
-        dt, dlam_b = dt
+    def move(self, alpha, extra):
+        dt, dlam_b = extra
         self.t += alpha * dt
         self.lam_b += alpha * dlam_b
 
