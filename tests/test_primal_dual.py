@@ -13,8 +13,8 @@ from conftest import CASES, OptionsGuard
 from petgran.errors import ConvergenceError, InputError
 from petgran.io import case as cases
 from petgran.problems.creeping import solve_creeping
-from petgran.solvers.primal_dual import (INNER_WINDOW, PrimalDualSolver, ShiftedPoints, accepts, inside_step,
-                                        nesterov_todd, step_to_boundary)
+from petgran.solvers.primal_dual import (INNER_WINDOW, PrimalDualSolver, ShiftedCohesivePoints, ShiftedPoints,
+                                        accepts, inside_step, nesterov_todd, step_to_boundary)
 
 SILO = CASES / "silo_creeping.toml"
 # Mesh 1 from a cold start: 34 iterations to FB < 1e-6 on an Intel Xeon
@@ -105,19 +105,24 @@ def test_the_velocity_is_the_clarabel_baseline_one():
     assert relative_difference(solve().velocity, ours.velocity) < 1e-3
 
 
-def test_the_frozen_shift_block_is_symmetric_positive_definite():
+@pytest.mark.parametrize("cohesion", [False, True])
+def test_the_frozen_shift_block_is_symmetric_positive_definite(cohesion):
     """At a frozen shift the eliminated block D (δλ = c − D δγ) is
-    ξ G⁻¹ W² G⁻¹: symmetric positive definite, so K = A + HᵀDH is too."""
+    ξ G⁻¹ W² G⁻¹, plus with cohesion ξ times a Schur complement of the
+    Bingham pair's W²: symmetric positive definite, so K = A + HᵀDH is too."""
     rng = np.random.default_rng(2)
     n, s = 30, 3
-    y, z = rng.normal(size=(n, s)), rng.normal(size=(n, s))
-    y[:, 0] = np.linalg.norm(y[:, 1:], axis=1) + rng.uniform(1e-6, 2, n)
-    z[:, 0] = np.linalg.norm(z[:, 1:], axis=1) + rng.uniform(1e-6, 2, n)
+    rows = 2 * n if cohesion else n
+    y, z = rng.normal(size=(rows, s)), rng.normal(size=(rows, s))
+    y[:, 0] = np.linalg.norm(y[:, 1:], axis=1) + rng.uniform(1e-6, 2, rows)
+    z[:, 0] = np.linalg.norm(z[:, 1:], axis=1) + rng.uniform(1e-6, 2, rows)
     W = nesterov_todd(y, z)[0]
-    points = ShiftedPoints(rng.uniform(0.5, 2, n), rng.uniform(0.1, 1.0, n), np.zeros(n))
+    xi, mu = rng.uniform(0.5, 2, n), rng.uniform(0.1, 1.0, n)
+    points = (ShiftedCohesivePoints(xi, mu, rng.uniform(0.1, 1.0, n), np.zeros(n)) if cohesion else
+              ShiftedPoints(xi, mu, np.zeros(n)))
     points.start(np.zeros((n, s)))
     zero = np.zeros((n, s))
-    D = np.stack([-points.pointwise(None, W @ W, None, P_y=zero, dg=np.eye(s)[j] + zero)[0]
+    D = np.stack([-points.pointwise(None, W @ W, None, P_y=np.zeros((rows, s)), dg=np.eye(s)[j] + zero)[0]
                   for j in range(s)], axis=2)
     assert np.allclose(D, D.transpose(0, 2, 1))
     assert (np.linalg.eigvalsh(D) > 0).all()
@@ -204,6 +209,17 @@ def test_friction_and_cohesion_converge_to_the_clarabel_velocity():
     assert relative_difference(ours.velocity, clarabel.velocity) < 1e-2
 
 
+def test_friction_and_cohesion_in_the_cadoux_form():
+    """The same silo by Alg. 1 around the cohesive SOCQP (measured: AC < 1e-2
+    in 9 fixed-point iterations, 13 s, 1.5e-2 from the Coulomb form's
+    velocity; linear below: AC 9.6e-5 after 51)."""
+    cadoux = solve("rheology.bi=0.2", form="cadoux", tol=1e-2, residual="alart_curnier")
+    assert cadoux.statistics["primal_dual_form"] == "cadoux" and cadoux.statistics["fixed_point_iterations"] <= 15
+    assert cadoux.statistics["alart_curnier_residual"] < 1e-2
+    coulomb = solve("rheology.bi=0.2", residual="alart_curnier")
+    assert relative_difference(cadoux.velocity, coulomb.velocity) < 5e-2
+
+
 def test_one_law_at_every_point():
     """Coulomb's or Bingham's at each point, or friction and cohesion at
     every point; a mixture of cohesive and cohesionless points, or a point
@@ -215,13 +231,12 @@ def test_one_law_at_every_point():
     assert not accepts(law([0.5, 0.5], [0.0, 0.3])) and not accepts(law([0.5, 0.0], [0.0, 0.0]))
 
 
-@pytest.mark.parametrize("law", [("rheology.mu=0.0", "rheology.bi=0.5"), ("rheology.bi=0.2",)])
-def test_the_cadoux_form_refuses_cohesion_or_no_friction_with_the_remedy(petsc_options, law):
+def test_the_cadoux_form_refuses_frictionless_points_with_the_remedy(petsc_options):
     petsc_options.set("petgran_solver", "primal_dual")
     petsc_options.set("petgran_pd_form", "cadoux")
     petsc_options.set("petgran_residual", "alart_curnier")
-    with pytest.raises(InputError, match="cadoux needs mu > 0 = Bi.*coulomb"):
-        solve_creeping(silo(*law))
+    with pytest.raises(InputError, match="cadoux needs mu > 0.*coulomb"):
+        solve_creeping(silo("rheology.mu=0.0", "rheology.bi=0.5"))
 
 
 def test_bad_options_are_refused(petsc_options):

@@ -40,9 +40,9 @@ algebra, distributed: nearly rigid flows (the silo at μ = 1) converge in two
 iterations; at μ = 0.5 the fixed point is linear and the Coulomb form faster;
 between (silo μ 0.6–0.8, or 0.9 on Mesh 3) it stagnates.  It is the default
 form where μ ≥ RIGID_FRICTION at every point.
-Coulomb's law (Bi = 0 < μ) in both forms, Bingham's (μ = 0 < Bi) and friction
-with cohesion (μ > 0, Bi > 0 at every point: the yield set K_μ plus the Bi
-disc, two cone pairs per point) in the Coulomb form.
+Coulomb's law (Bi = 0 < μ) and friction with cohesion (μ > 0, Bi > 0 at
+every point: the yield set K_μ plus the Bi disc, one more cone pair per
+point) in both forms, Bingham's (μ = 0 < Bi) in the Coulomb form.
 """
 import numpy as np
 from mpi4py import MPI
@@ -309,6 +309,66 @@ class ShiftedPoints:
         pass
 
 
+class ShiftedCohesivePoints(ShiftedPoints):
+    """The SOCQP at a frozen shift with cohesion (μ > 0, Bi > 0): λ = λ_c +
+    (0, λ_b), the pair of :class:`ShiftedPoints` on λ_c and the Bingham pair
+    y_b = (Bi, λ_b) ⟂ z_b = (t_b, ξγ_T), t_b free (the normal cone of the Bi
+    disc, as in :class:`CohesivePoints`).  Still convex: D is ξG⁻¹QG⁻¹ plus
+    ξ times the Schur complement of Q_b's first entry in its tangential
+    block, symmetric positive definite.  Cone rows: the shifted pairs, then
+    the Bingham ones."""
+    pairs = 2
+
+    def __init__(self, xi, mu, bi, shift):
+        super().__init__(xi, mu, shift)
+        self.bi = bi
+
+    def start(self, g):
+        n, s = g.shape
+        super().start(g)
+        self.t = self.xi * np.linalg.norm(g[:, 1:], axis=1) + 1.0
+        self.lam_b = np.zeros((n, s - 1))
+        e = np.eye(s)[0]
+        return np.empty(0), np.empty(0), np.tile(e, (2 * n, 1)), np.tile(e, (2 * n, 1))
+
+    def _coulomb_part(self, lam, lam_b):
+        part = lam.copy()
+        part[:, 1:] -= lam_b
+        return part
+
+    def definitions(self, lam, g, a, b, y, z):
+        n = len(g)
+        _, _, r_yc, r_zc = super().definitions(self._coulomb_part(lam, self.lam_b), g, a, b, y[:n], z[:n])
+        r_yb = y[n:] - np.column_stack([self.bi, self.lam_b])
+        r_zb = z[n:] - np.column_stack([self.t, self.xi[:, None] * g[:, 1:]])
+        return a, b, np.concatenate([r_yc, r_yb]), np.concatenate([r_zc, r_zb])
+
+    def pointwise(self, theta, Q, P_a, P_y, dg):
+        """δλ = G⁻¹(P_y,c − Q_c δz_c) + (0, δλ_b), and (δt_b, δλ_b) from
+        (0, δλ_b) + Q_b (δt_b, ξδγ_T) = P_y,b."""
+        n = len(dg)
+        dlam, _ = super().pointwise(theta, Q[:n], P_a, P_y[:n], dg)
+        Qb, Pb, xi_gt = Q[n:], P_y[n:], self.xi[:, None] * dg[:, 1:]
+        dt = (Pb[:, 0] - np.sum(Qb[:, 0, 1:] * xi_gt, axis=1)) / Qb[:, 0, 0]
+        dlam_b = Pb[:, 1:] - Qb[:, 1:, 0] * dt[:, None] - _mv(Qb[:, 1:, 1:], xi_gt)
+        dlam[:, 1:] += dlam_b
+        return dlam, (dt, dlam_b)
+
+    def directions(self, dlam, extra, dg, r):
+        n = len(dg)
+        dt, dlam_b = extra
+        r_a, r_b, r_y, r_z = r
+        _, _, dyc, dzc = super().directions(self._coulomb_part(dlam, dlam_b), None, dg, (r_a, r_b, r_y[:n], r_z[:n]))
+        dyb = np.column_stack([np.zeros(n), dlam_b]) - r_y[n:]
+        dzb = np.column_stack([dt, self.xi[:, None] * dg[:, 1:]]) - r_z[n:]
+        return r_a, r_b, np.concatenate([dyc, dyb]), np.concatenate([dzc, dzb])
+
+    def move(self, alpha, extra):
+        dt, dlam_b = extra
+        self.t += alpha * dt
+        self.lam_b += alpha * dlam_b
+
+
 def _everywhere(law, flags):
     return law.comm.allreduce(bool(np.all(flags)), op=MPI.LAND)
 
@@ -339,9 +399,9 @@ class PrimalDualSolver:
             raise InputError("-petgran_solver primal_dual needs one law at every point: mu > 0 = Bi (Coulomb), "
                              "mu = 0 < Bi (Bingham) or mu > 0, Bi > 0 at all; use -petgran_solver "
                              "projected_gradient")
-        if self.form == "cadoux" and not frictional:
-            raise InputError("-petgran_pd_form cadoux needs mu > 0 = Bi at every point (the shift's cone "
-                             "K_1/mu); Bi > 0 converges with -petgran_pd_form coulomb")
+        if self.form == "cadoux" and not _everywhere(law, law.mu > 0):
+            raise InputError("-petgran_pd_form cadoux needs mu > 0 at every point (the shift's cone "
+                             "K_1/mu); mu = 0 (Bingham) converges with -petgran_pd_form coulomb")
         self.cohesive = _everywhere(law, (law.mu > 0) & (law.bi > 0))
         self.refinement = options.read(REFINEMENT)
         self.fraction = options.read(BOUNDARY_FRACTION)
@@ -436,7 +496,9 @@ class PrimalDualSolver:
                 shift = mixing.update(shift, law.shift(gamma)[:, 0])
                 for vec in (u, lam, gamma):
                     vec.destroy()
-            u, lam, gamma = self._interior_point(l, k, ShiftedPoints(law.xi, law.mu, shift), None)
+            points = (ShiftedCohesivePoints(law.xi, law.mu, law.bi, shift) if self.cohesive else
+                      ShiftedPoints(law.xi, law.mu, shift))
+            u, lam, gamma = self._interior_point(l, k, points, None)
         return progress, factorisations, (u, lam, gamma)
 
     def _interior_point(self, l, k, points, progress):
