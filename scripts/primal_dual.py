@@ -147,7 +147,8 @@ def cohesion(out, quick):
             rows.append(run(f"mesh {mesh}, Bi {bi}, primal-dual, AC 1e-6", out, [f"mesh.vertices={MESHES[mesh]}"] + law,
                             ["-petgran_solver", "primal_dual", "-petgran_tol", "1e-6"] + ac))
         mesh1 = [f"mesh.vertices={MESHES[1]}"] + law
-        rows.append(run(f"mesh 1, Bi {bi}, first-order, AC 1e-6", out, mesh1, FIRST_ORDER + ["-petgran_tol", "1e-6"] + ac))
+        rows.append(run(f"mesh 1, Bi {bi}, first-order, AC 1e-6", out, mesh1,
+                        FIRST_ORDER + ["-petgran_tol", "1e-6"] + ac))
         rows.append(run(f"mesh 1, Bi {bi}, Clarabel (Alg. 3), AC 1e-4", out, mesh1,
                         ["-petgran_solver", "interior_point", "-petgran_tol", "1e-4"] + ac))
     return rows

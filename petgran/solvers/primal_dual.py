@@ -57,10 +57,10 @@ REFINEMENT = options.declare(PREFIX, "refinement", int, 2, "iterative refinement
 BOUNDARY_FRACTION = options.declare(PREFIX, "boundary_fraction", float, 0.99, "fraction of the step to the "
                                     "cone boundary taken, in (0, 1)")
 FORMS = ("coulomb", "cadoux")
-RIGID_FRICTION = 0.9         # the Cadoux form by default where mu >= this at every point (robustness.md)
+RIGID_FRICTION = 0.9         # the Cadoux form by default where mu >= this (and Bi = 0) at every point (robustness.md)
 FORM = options.declare(PREFIX, "form", str, FORMS[0], "coulomb: problem (35) at once; cadoux: the fixed point on "
                        "the De Saxce shift (Alg. 1) around the convex SOCQP at each shift", FORMS,
-                       shown_default=f"cadoux where mu >= {RIGID_FRICTION:g} at every point, else coulomb")
+                       shown_default=f"cadoux where mu >= {RIGID_FRICTION:g} and Bi = 0 at every point, else coulomb")
 INNER_GAP = options.declare(PREFIX, "inner_gap", float, 1e-14, "cadoux form: each SOCQP solved to this mean "
                             "complementarity (stress units squared) and fraction of its start's infeasibility")
 INNER_MAX_IT = 200           # interior-point iterations of one SOCQP solve
