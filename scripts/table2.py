@@ -34,6 +34,7 @@ from petgran.fem import postprocess  # noqa: E402
 from petgran.io import case as cases  # noqa: E402
 from petgran.problems import creeping  # noqa: E402
 from petgran.errors import ConvergenceError  # noqa: E402
+from petgran.solvers.cadoux import HISTORY_COLUMNS  # noqa: E402
 from petgran.io.output import machine  # noqa: E402
 
 MESHES = (670, 2703, 10403, 41509)
@@ -167,7 +168,7 @@ def _labelled(history):
     """A ConvergenceError's history rows as the statistics' labelled columns."""
     if not history:
         return None
-    return {name: [row[i] for row in history] for i, name in enumerate(("iteration", "seconds", "residual"))}
+    return {name: [row[i] for row in history] for i, name in enumerate(HISTORY_COLUMNS)}
 
 
 class Reference:
