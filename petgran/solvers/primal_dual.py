@@ -203,74 +203,6 @@ class CoulombPoints:
         self.t += alpha * dt
 
 
-class CohesivePoints:
-    """Friction and cohesion at every point (μ > 0 and Bi > 0): the yield set
-    is K_μ plus the disc ‖λ_T‖ ≤ Bi, so λ = λ_c + (0, λ_b) with a Coulomb part
-    λ_c (its pairs as in :class:`CoulombPoints`) and a Bingham part λ_b ∈ R^{s-1}
-    whose pair y_b = (Bi, λ_b) ⟂ z_b = (t_b, ξγ_T) shares γ_T: both parts
-    flow along −γ_T, or γ_T = 0 (Clarabel's (42) in cone pairs).  Three
-    pairs per point; the cone rows are the Coulomb pairs, then the Bingham ones."""
-    pairs = 3
-
-    def __init__(self, xi, mu, bi):
-        self.xi, self.mu, self.bi = xi, mu, bi
-
-    def start(self, g):
-        n, s = g.shape
-        self.t = np.tile(self.xi * np.linalg.norm(g[:, 1:], axis=1) + 1.0, 2)
-        self.lam_b = np.zeros((n, s - 1))
-        e = np.eye(s)[0]
-        return np.ones(n), np.ones(n), np.tile(e, (2 * n, 1)), np.tile(e, (2 * n, 1))
-
-    def definitions(self, lam, g, a, b, y, z):
-        """Residuals of a = λ_N, b = ξγ_N, y_c = Gλ_c, y_b = (Bi, λ_b), z = (t, ξγ_T)."""
-        n = len(a)
-        r_y = np.empty_like(y)
-        r_y[:n, 0] = y[:n, 0] - self.mu * lam[:, 0]
-        r_y[:n, 1:] = y[:n, 1:] - (lam[:, 1:] - self.lam_b)
-        r_y[n:, 0] = y[n:, 0] - self.bi
-        r_y[n:, 1:] = y[n:, 1:] - self.lam_b
-        xi_g = self.xi[:, None] * g
-        r_z = z - np.concatenate([xi_g, xi_g])
-        r_z[:, 0] = z[:, 0] - self.t
-        return a - lam[:, 0], b - xi_g[:, 0], r_y, r_z
-
-    def pointwise(self, theta, Q, P_a, P_y, dg):
-        """δλ, and (δt, δλ_b), from the linearised equations given δγ:
-        δλ_N + θξδγ_N = P_a, (μδλ_N, δλ_c,T) + Q_c (δt_c, ξδγ_T) = P_y,c and
-        (0, δλ_b) + Q_b (δt_b, ξδγ_T) = P_y,b."""
-        n = len(dg)
-        xi, mu = self.xi, self.mu
-        xi_gt = xi[:, None] * dg[:, 1:]
-        dlam = np.empty_like(dg)
-        dlam[:, 0] = P_a - theta * xi * dg[:, 0]
-        first = np.concatenate([mu * dlam[:, 0], np.zeros(n)])       # (Gδλ_c)_0 = μδλ_N; Bi fixed: 0
-        gt2 = np.concatenate([xi_gt, xi_gt])
-        dt = (P_y[:, 0] - first - np.sum(Q[:, 0, 1:] * gt2, axis=1)) / Q[:, 0, 0]
-        tangential = P_y[:, 1:] - Q[:, 1:, 0] * dt[:, None] - _mv(Q[:, 1:, 1:], gt2)
-        dlam[:, 1:] = tangential[:n] + tangential[n:]
-        return dlam, (dt, tangential[n:])
-
-    def directions(self, dlam, extra, dg, r):
-        r_a, r_b, r_y, r_z = r
-        n = len(dg)
-        dt, dlam_b = extra
-        dy = np.empty_like(r_y)
-        dy[:n, 0] = self.mu * dlam[:, 0]
-        dy[:n, 1:] = dlam[:, 1:] - dlam_b
-        dy[n:, 0] = 0.0
-        dy[n:, 1:] = dlam_b
-        xi_g = self.xi[:, None] * dg
-        dz = np.concatenate([xi_g, xi_g])
-        dz[:, 0] = dt
-        return dlam[:, 0] - r_a, xi_g[:, 0] - r_b, dy - r_y, dz - r_z
-
-    def move(self, alpha, extra):
-        dt, dlam_b = extra
-        self.t += alpha * dt
-        self.lam_b += alpha * dlam_b
-
-
 class ShiftedPoints:
     """The SOCQP (37) at a frozen De Saxcé shift s: y = Gλ ∈ L ⟂ z = (ξ(γ_N +
     s)/μ, ξγ_T) ∈ L, i.e. λ ∈ K_μ ⟂ γ + (s; 0) ∈ K_{1/μ} (Lemma 1), G =
@@ -309,64 +241,105 @@ class ShiftedPoints:
         pass
 
 
-class ShiftedCohesivePoints(ShiftedPoints):
-    """The SOCQP at a frozen shift with cohesion (μ > 0, Bi > 0): λ = λ_c +
-    (0, λ_b), the pair of :class:`ShiftedPoints` on λ_c and the Bingham pair
-    y_b = (Bi, λ_b) ⟂ z_b = (t_b, ξγ_T), t_b free (the normal cone of the Bi
-    disc, as in :class:`CohesivePoints`).  Still convex: D is ξG⁻¹QG⁻¹ plus
-    ξ times the Schur complement of Q_b's first entry in its tangential
-    block, symmetric positive definite.  Cone rows: the shifted pairs, then
-    the Bingham ones."""
-    pairs = 2
+class BinghamPair:
+    """Cohesion at a point as a cone pair: y_b = (Bi, λ_b) ⟂ z_b = (t_b, ξγ_T),
+    t_b free, λ_b ∈ R^{s-1} the tangential stress the Bi disc carries (its
+    normal cone: λ_b = −Bi γ_T/‖γ_T‖ where γ_T ≠ 0, ‖λ_b‖ ≤ Bi where γ_T = 0;
+    Clarabel's (42) in cone pairs).  Its rows follow a point law's own
+    (:class:`_Cohesion`)."""
 
-    def __init__(self, xi, mu, bi, shift):
-        super().__init__(xi, mu, shift)
-        self.bi = bi
+    def __init__(self, xi, bi):
+        self.xi, self.bi = xi, bi
 
     def start(self, g):
-        n, s = g.shape
-        super().start(g)
         self.t = self.xi * np.linalg.norm(g[:, 1:], axis=1) + 1.0
-        self.lam_b = np.zeros((n, s - 1))
-        e = np.eye(s)[0]
-        return np.empty(0), np.empty(0), np.tile(e, (2 * n, 1)), np.tile(e, (2 * n, 1))
+        self.lam = np.zeros((len(g), g.shape[1] - 1))
 
-    def _coulomb_part(self, lam, lam_b):
+    def definitions(self, g, y, z):
+        """Residuals of y_b = (Bi, λ_b), z_b = (t_b, ξγ_T)."""
+        return (y - np.column_stack([self.bi, self.lam]),
+                z - np.column_stack([self.t, self.xi[:, None] * g[:, 1:]]))
+
+    def pointwise(self, Q, P_y, dg):
+        """(δt_b, δλ_b) from (0, δλ_b) + Q (δt_b, ξδγ_T) = P_y (Bi is fixed)."""
+        xi_gt = self.xi[:, None] * dg[:, 1:]
+        dt = (P_y[:, 0] - np.sum(Q[:, 0, 1:] * xi_gt, axis=1)) / Q[:, 0, 0]
+        return dt, P_y[:, 1:] - Q[:, 1:, 0] * dt[:, None] - _mv(Q[:, 1:, 1:], xi_gt)
+
+    def directions(self, dt, dlam, dg, r_y, r_z):
+        return (np.column_stack([np.zeros(len(dg)), dlam]) - r_y,
+                np.column_stack([dt, self.xi[:, None] * dg[:, 1:]]) - r_z)
+
+    def move(self, alpha, dt, dlam):
+        self.t += alpha * dt
+        self.lam += alpha * dlam
+
+
+class _Cohesion:
+    """Friction with cohesion (μ > 0 and Bi > 0 at every point): the yield set
+    is K_μ plus the disc ‖λ_T‖ ≤ Bi, so λ = λ_c + (0, λ_b), the frictional
+    point law of the class this is mixed into on λ_c and a
+    :class:`BinghamPair` (``self.cohesion``) on λ_b; both parts flow along
+    −γ_T, or γ_T = 0.  Cone rows: the frictional ones, then the Bingham ones."""
+
+    def _frictional(self, lam, lam_b):
+        """λ_c (or δλ_c) = λ − (0, λ_b)."""
         part = lam.copy()
         part[:, 1:] -= lam_b
         return part
 
+    def start(self, g):
+        a, b, y, z = super().start(g)
+        self.cohesion.start(g)
+        return a, b, np.concatenate([y, y]), np.concatenate([z, z])
+
     def definitions(self, lam, g, a, b, y, z):
         n = len(g)
-        _, _, r_yc, r_zc = super().definitions(self._coulomb_part(lam, self.lam_b), g, a, b, y[:n], z[:n])
-        r_yb = y[n:] - np.column_stack([self.bi, self.lam_b])
-        r_zb = z[n:] - np.column_stack([self.t, self.xi[:, None] * g[:, 1:]])
-        return a, b, np.concatenate([r_yc, r_yb]), np.concatenate([r_zc, r_zb])
+        r_a, r_b, r_yc, r_zc = super().definitions(self._frictional(lam, self.cohesion.lam), g, a, b, y[:n], z[:n])
+        r_yb, r_zb = self.cohesion.definitions(g, y[n:], z[n:])
+        return r_a, r_b, np.concatenate([r_yc, r_yb]), np.concatenate([r_zc, r_zb])
 
     def pointwise(self, theta, Q, P_a, P_y, dg):
-        """δλ = G⁻¹(P_y,c − Q_c δz_c) + (0, δλ_b), and (δt_b, δλ_b) from
-        (0, δλ_b) + Q_b (δt_b, ξδγ_T) = P_y,b."""
         n = len(dg)
-        dlam, _ = super().pointwise(theta, Q[:n], P_a, P_y[:n], dg)
-        Qb, Pb, xi_gt = Q[n:], P_y[n:], self.xi[:, None] * dg[:, 1:]
-        dt = (Pb[:, 0] - np.sum(Qb[:, 0, 1:] * xi_gt, axis=1)) / Qb[:, 0, 0]
-        dlam_b = Pb[:, 1:] - Qb[:, 1:, 0] * dt[:, None] - _mv(Qb[:, 1:, 1:], xi_gt)
+        dlam, dt = super().pointwise(theta, Q[:n], P_a, P_y[:n], dg)
+        dt_b, dlam_b = self.cohesion.pointwise(Q[n:], P_y[n:], dg)
         dlam[:, 1:] += dlam_b
-        return dlam, (dt, dlam_b)
+        return dlam, (dt, dt_b, dlam_b)
 
     def directions(self, dlam, extra, dg, r):
         n = len(dg)
-        dt, dlam_b = extra
+        dt, dt_b, dlam_b = extra
         r_a, r_b, r_y, r_z = r
-        _, _, dyc, dzc = super().directions(self._coulomb_part(dlam, dlam_b), None, dg, (r_a, r_b, r_y[:n], r_z[:n]))
-        dyb = np.column_stack([np.zeros(n), dlam_b]) - r_y[n:]
-        dzb = np.column_stack([dt, self.xi[:, None] * dg[:, 1:]]) - r_z[n:]
-        return r_a, r_b, np.concatenate([dyc, dyb]), np.concatenate([dzc, dzb])
+        da, db, dyc, dzc = super().directions(self._frictional(dlam, dlam_b), dt, dg, (r_a, r_b, r_y[:n], r_z[:n]))
+        dyb, dzb = self.cohesion.directions(dt_b, dlam_b, dg, r_y[n:], r_z[n:])
+        return da, db, np.concatenate([dyc, dyb]), np.concatenate([dzc, dzb])
 
     def move(self, alpha, extra):
-        dt, dlam_b = extra
-        self.t += alpha * dt
-        self.lam_b += alpha * dlam_b
+        dt, dt_b, dlam_b = extra
+        super().move(alpha, dt)
+        self.cohesion.move(alpha, dt_b, dlam_b)
+
+
+class CohesivePoints(_Cohesion, CoulombPoints):
+    """The Coulomb form with cohesion: :class:`CoulombPoints` (Bi = 0) on λ_c,
+    the Bingham pair on λ_b; three pairs per point."""
+    pairs = 3
+
+    def __init__(self, xi, mu, bi):
+        super().__init__(xi, mu, np.zeros_like(bi))
+        self.cohesion = BinghamPair(xi, bi)
+
+
+class ShiftedCohesivePoints(_Cohesion, ShiftedPoints):
+    """The SOCQP at a frozen shift with cohesion: :class:`ShiftedPoints` on
+    λ_c, the Bingham pair on λ_b.  Still convex: D is ξG⁻¹QG⁻¹ plus ξ times
+    the Schur complement of the pair's Q_00 in its tangential block,
+    symmetric positive definite."""
+    pairs = 2
+
+    def __init__(self, xi, mu, bi, shift):
+        super().__init__(xi, mu, shift)
+        self.cohesion = BinghamPair(xi, bi)
 
 
 def _everywhere(law, flags):
