@@ -13,13 +13,15 @@ converges there (the Cadoux form at μ = 0.9 and 1, the Coulomb form on
 Bingham silos and a jittered Bingham Poiseuille; Meshes 1-3, two ranks on
 Mesh 1) beside the first-order path and Clarabel; then the default
 (``auto``: the first-order path handed over to the interior point where it
-stagnates) beside both alone; friction with cohesion (μ = 0.5, Bi = 0.1-0.3).
+stagnates) beside both alone; friction with cohesion (μ = 0.5, Bi = 0.1-0.3);
+the Coulomb form across μ on Meshes 1-3, and on Mesh 1 with P2-P1d and P2-P1.
 Writes OUT/primal_dual.md and .json: per run the
 iterations, the factorisations, Delassus products or Clarabel iterations,
 the solve time and the residual reached, or why it stopped (robustness
 rows in OUT/robustness.md, the default's in OUT/auto.md, cohesion's in
-OUT/cohesion.md; --part picks one table).  --quick: Meshes 1-2
-only.
+OUT/cohesion.md, the μ sweep's in OUT/friction.md; --part picks one table;
+``--part mesh4``, not in the others, runs Mesh 4's cases into OUT/mesh4.md).
+--quick: Meshes 1-2 only.
 """
 import argparse
 import json
@@ -33,6 +35,7 @@ from petgran.io.output import machine
 CASE = "cases/silo_creeping.toml"
 POISEUILLE = "cases/poiseuille.toml"
 MESHES = {1: 670, 2: 2703, 3: 10403}       # Mesh 4 (41509): hours of LU factorisations at a stall
+MESH4 = 41509
 MPIEXEC = ["mpiexec", "-n", "2"]
 MPI_ENV = {"OMPI_ALLOW_RUN_AS_ROOT": "1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1",
            "OMPI_MCA_rmaps_base_oversubscribe": "1"}
@@ -48,12 +51,15 @@ def run(name, out, sets=(), opts=(), ranks=1, case=CASE):
     if ranks > 1:
         command = MPIEXEC + command
     done = subprocess.run(command, capture_output=True, text=True, env={**os.environ, **MPI_ENV})
-    with open(os.path.join(directory, "summary.json")) as f:
-        summary = json.load(f)
+    try:
+        with open(os.path.join(directory, "summary.json")) as f:
+            summary = json.load(f)
+    except FileNotFoundError:           # a run killed before it wrote anything: its stderr says why
+        summary = {}
     solver = summary.get("solver", {})
     row = {"name": name, "ranks": ranks, "options": " ".join(opts), "sets": list(sets),
-           "status": done.returncode, "message": done.stdout.strip().splitlines()[-1] if done.stdout.strip() else
-           done.stderr.strip().splitlines()[-1],
+           "status": done.returncode,
+           "message": (done.stdout.strip() or done.stderr.strip() or f"exit {done.returncode}").splitlines()[-1],
            "solver": solver.get("solver") or (opts[list(opts).index("-petgran_solver") + 1]
                                               if "-petgran_solver" in opts else "projected_gradient"),
            "iterations": solver.get("fixed_point_iterations"),
@@ -154,6 +160,50 @@ def cohesion(out, quick):
     return rows
 
 
+def friction(out, quick):
+    """The Coulomb form at FB 1e-6 across μ and meshes (P2-P1d: μ 0.1-0.5 on
+    Meshes 1-3, where the μ it reaches falls with h); on Mesh 1 across μ
+    0.55-1 with Table 2's P2-P1d and with P2-P1 (continuous stress, fewer
+    stress components than velocity dofs), beside the Cadoux form (20
+    iterations at most) and the first-order path at FB 1e-2; P2-P1 on Mesh 2
+    at μ 0.5."""
+    coulomb = ["-petgran_solver", "primal_dual", "-petgran_pd_form", "coulomb", "-petgran_tol", "1e-6"]
+    cadoux = ["-petgran_solver", "primal_dual", "-petgran_pd_form", "cadoux", "-petgran_tol", "1e-6",
+              "-petgran_max_it", "20"]
+    rows = []
+    for mu in (0.1, 0.25, 0.4, 0.45, 0.5):
+        for mesh in (m for m in MESHES if not (quick and m > 2)):
+            rows.append(run(f"mesh {mesh}, mu {mu}, P2-P1d, Coulomb form, FB 1e-6", out,
+                            [f"mesh.vertices={MESHES[mesh]}", f"rheology.mu={mu}"], coulomb))
+    for mu in (0.55, 0.57, 0.58, 0.6, 0.7, 0.72, 0.75, 0.8, 0.9, 1.0):
+        sets = [f"mesh.vertices={MESHES[1]}", f"rheology.mu={mu}"]
+        for element in ("P2-P1d", "P2-P1"):
+            rows.append(run(f"mesh 1, mu {mu}, {element}, Coulomb form, FB 1e-6", out,
+                            sets + [f"discretisation.element={element}"], coulomb))
+        if mu >= 0.6:
+            rows.append(run(f"mesh 1, mu {mu}, P2-P1d, Cadoux form, FB 1e-6", out, sets, cadoux))
+        rows.append(run(f"mesh 1, mu {mu}, P2-P1d, first-order, FB 1e-2", out, sets,
+                        FIRST_ORDER + ["-petgran_tol", "1e-2"]))
+    rows.append(run("mesh 2, mu 0.5, P2-P1, Coulomb form, FB 1e-6", out,
+                    [f"mesh.vertices={MESHES[2]}", "discretisation.element=P2-P1"], coulomb))
+    return rows
+
+
+def mesh4(out, quick):
+    """Mesh 4: the nearly rigid silo (μ = 1, the Cadoux form), the Bingham
+    silo (Bi = 0.95) and μ = 0.1, 0.25 (the Coulomb form) at 1e-6, beside
+    the default at FB 1e-2 (μ = 0.5), in one run (about 40 minutes)."""
+    sets = [f"mesh.vertices={MESH4}"]
+    coulomb = ["-petgran_solver", "primal_dual", "-petgran_pd_form", "coulomb", "-petgran_tol", "1e-6"]
+    return [run("mesh 4, default, FB 1e-2", out, sets, ["-petgran_tol", "1e-2"]),
+            run("mesh 4, mu 0.1, Coulomb form, FB 1e-6", out, sets + ["rheology.mu=0.1"], coulomb),
+            run("mesh 4, mu 0.25, Coulomb form, FB 1e-6", out, sets + ["rheology.mu=0.25"], coulomb),
+            run("mesh 4, mu 1.0, Cadoux form, FB 1e-6", out, sets + ["rheology.mu=1.0"],
+                ["-petgran_solver", "primal_dual", "-petgran_pd_form", "cadoux", "-petgran_tol", "1e-6"]),
+            run("mesh 4, Bingham Bi 0.95, primal-dual, AC 1e-6", out, sets + ["rheology.mu=0.0", "rheology.bi=0.95"],
+                ["-petgran_solver", "primal_dual", "-petgran_residual", "alart_curnier", "-petgran_tol", "1e-6"])]
+
+
 def table(rows):
     lines = ["| run | ranks | solver | iterations | factorisations / products / IP iterations | solve (s) | "
              "residual reached | status |",
@@ -184,9 +234,9 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="bench/primal_dual")
     parser.add_argument("--quick", action="store_true", help="Meshes 1-2 only")
-    parser.add_argument("--part", choices=("all", "solvers", "robustness", "auto", "cohesion"), default="all",
-                        help="solvers: primal_dual.md; robustness: robustness.md; auto: auto.md; "
-                             "cohesion: cohesion.md")
+    parser.add_argument("--part", choices=("all", "solvers", "robustness", "auto", "cohesion", "friction", "mesh4"),
+                        default="all", help="solvers: primal_dual.md; robustness: robustness.md; auto: auto.md; "
+                        "cohesion: cohesion.md; friction: friction.md; mesh4: mesh4.md (not in all: 40 minutes)")
     args = parser.parse_args()
     os.makedirs(args.out, exist_ok=True)
     if args.part in ("all", "solvers"):
@@ -197,6 +247,10 @@ def main():
         write(args.out, "auto", "The default's hand-over", hand_over(args.out, args.quick))
     if args.part in ("all", "cohesion"):
         write(args.out, "cohesion", "Friction with cohesion", cohesion(args.out, args.quick))
+    if args.part in ("all", "friction"):
+        write(args.out, "friction", "The silo across the friction coefficient", friction(args.out, args.quick))
+    if args.part == "mesh4":
+        write(args.out, "mesh4", "Mesh 4", mesh4(args.out, args.quick))
 
 
 FIRST_ORDER = ["-petgran_solver", "projected_gradient"]

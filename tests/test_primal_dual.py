@@ -105,6 +105,16 @@ def test_the_velocity_is_the_clarabel_baseline_one():
     assert relative_difference(solve().velocity, ours.velocity) < 1e-3
 
 
+def test_continuous_stress_takes_the_coulomb_form_past_mu_0_57():
+    """Mesh 1 in P2-P1d converges up to μ 0.57 and stalls from 0.58 on (FB
+    3e-2; bench/primal_dual/friction.md); with P2-P1's continuous stress
+    (fewer stress components than velocity dofs) μ = 0.7 reaches FB < 1e-6
+    (32 iterations on an AMD EPYC)."""
+    stats = solve("rheology.mu=0.7", "discretisation.element=P2-P1").statistics
+    assert stats["converged"] and stats["fischer_burmeister_residual"] < 1e-6
+    assert stats["primal_dual_iterations"] <= ITERATION_BOUND
+
+
 @pytest.mark.parametrize("cohesion", [False, True])
 def test_the_frozen_shift_block_is_symmetric_positive_definite(cohesion):
     """At a frozen shift the eliminated block D (δλ = c − D δγ) is
