@@ -193,7 +193,7 @@ def test_two_rank_velocity_solvers_from_the_command_line(choice):
 @pytest.mark.parametrize("overrides, residual", [((), "fischer_burmeister"), (("rheology.bi=0.2",), "alart_curnier")])
 def test_parallel_primal_dual_interior_point_is_the_serial_one(petsc_options, overrides, residual):
     """The primal-dual interior point on two ranks (MUMPS LU): the same
-    iterates as on one (UMFPACK) up to rounding, so the same velocity;
+    iterates as on one up to rounding, so the same velocity;
     with cohesion too (measured: 34 iterations against 33)."""
     petsc_options.set("petgran_solver", "primal_dual")
     petsc_options.set("petgran_residual", residual)

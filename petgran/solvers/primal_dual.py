@@ -21,13 +21,13 @@ sparse system with A's sparsity per step,
     K = A + Hᵀ D H,   δλ = c − D δγ  (D: one s × s block per point),
 
 not symmetric (the friction bound μλ_N couples λ_N into the tangential
-rows: the law is not monotone), so an LU factorisation (UMFPACK serial,
-MUMPS on several ranks; prefix ``petgran_pd_``), with iterative refinement
+rows: the law is not monotone), so an LU factorisation (MUMPS, serial or
+distributed; prefix ``petgran_pd_``), with iterative refinement
 on (35a) (K's conditioning grows like 1/τ at rigid points).  λ is not unique
 where W = HA⁻¹Hᵀ is rank deficient; the central path picks one, u is
-unique.  Measured limits (bench/primal_dual): the iteration stalls near FB
-1e-4 on silo Mesh 2 (K nearly singular at a point where flowing material
-meets free material) and near 0.15 at μ ≥ 0.9.
+unique.  Measured limits (bench/primal_dual): the iteration stalls above a μ
+that falls as the mesh is refined (silo: 0.57, 0.40, 0.25 on Meshes 1-3; K
+nearly singular at sliding points, notes §6, §19) and near 0.15 at μ ≥ 0.9.
 
 The **Cadoux form** is Alg. 1 (the fixed point s ← μ‖γ_T‖, mixed as in the
 dual loop) around the same interior point on the convex SOCQP (37) at each
@@ -38,7 +38,8 @@ serial, MUMPS on several ranks), each SOCQP solved from a cold start to
 It is Clarabel's Alg. 3 (:mod:`.interior_point`) with petgran's linear
 algebra, distributed: nearly rigid flows (the silo at μ = 1) converge in two
 iterations; at μ = 0.5 the fixed point is linear and the Coulomb form faster;
-between (silo μ 0.6–0.8, or 0.9 on Mesh 3) it stagnates.  It is the default
+between (silo μ 0.6–0.8, or 0.9 on Mesh 3) it stagnates (the shift map's Jacobian has
+eigenvalues of real part above 1 there, notes §19).  It is the default
 form where μ ≥ RIGID_FRICTION at every point.
 Coulomb's law (Bi = 0 < μ) and friction with cohesion (μ > 0, Bi > 0 at
 every point: the yield set K_μ plus the Bi disc, one more cone pair per
@@ -66,9 +67,11 @@ INNER_GAP = options.declare(PREFIX, "inner_gap", float, 1e-14, "cadoux form: eac
 INNER_MAX_IT = 200           # interior-point iterations of one SOCQP solve
 INNER_FLOOR, INNER_WINDOW = 1e-10, 5    # a SOCQP solve that stalls below the floor ends there (_solved)
 SMALLEST_STEP = 1e-10        # a step this short means the iteration cannot go on
-ADVICE = ("loosen -petgran_tol; measured stalls (bench/primal_dual/notes.md): the Coulomb form on fine meshes and "
-          "at mu >= 0.9, the Cadoux form between mu 0.6 and 0.8; the other -petgran_pd_form, or "
-          "-petgran_solver projected_gradient at a looser tolerance")
+MUMPS_REGROWTHS = 6          # ICNTL(14) doubled up to 6 times (20 % to 1280 %) on a short workspace
+ADVICE = ("loosen -petgran_tol; measured stalls (bench/primal_dual/friction.md): the Coulomb form above a mu that "
+          "falls as the mesh is refined (the silo: 0.57, 0.40, 0.25 on Meshes 1-3) and at mu >= 0.9, the Cadoux "
+          "form between mu 0.6 and 0.8; the other -petgran_pd_form, the P2-P1 pair (the silo's Mesh 1: to mu "
+          "0.72), or -petgran_solver projected_gradient at a looser tolerance")
 
 
 def _mv(M, x):
@@ -392,11 +395,12 @@ class PrimalDualSolver:
         self.ksp.setType(PETSc.KSP.Type.PREONLY)
         pc = self.ksp.getPC()
         serial = A.getComm().getSize() == 1
-        # Coulomb: K not symmetric, LU (UMFPACK serial, MUMPS distributed); Cadoux: K SPD, Cholesky
-        # (CHOLMOD serial, MUMPS distributed); unless the command line names a package
+        # Coulomb: K not symmetric, LU by MUMPS (serial too: UMFPACK's 32-bit workspace runs out on the silo's
+        # Mesh 4, and it is 1.3-2.5x slower on Meshes 2-3, notes §20); Cadoux: K SPD, Cholesky (CHOLMOD
+        # serial, MUMPS distributed); unless the command line names a package
         if self.form == "coulomb":
             pc.setType(PETSc.PC.Type.LU)
-            pc.setFactorSolverType("umfpack" if serial else "mumps")
+            pc.setFactorSolverType("mumps")
         else:
             pc.setType(PETSc.PC.Type.CHOLESKY)
             pc.setFactorSolverType("cholmod" if serial else "mumps")
@@ -429,7 +433,28 @@ class PrimalDualSolver:
         Dm.destroy()
         self.ksp.setOperators(self.K)
         self.ksp.setUp()
+        self._grow_mumps_workspace()
         self.factorisations += 1
+
+    def _grow_mumps_workspace(self):
+        """MUMPS's INFOG(1) = -8 or -9 (its workspace estimate too small: the
+        delayed pivots of a nearly singular K late in a run, notes §20): the
+        factorisation again, analysis included (PETSc's MUMPS skips a
+        numerical factorisation after a failed one), with ICNTL(14), the
+        workspace's relaxation in percent, doubled, as MUMPS's guide advises."""
+        pc = self.ksp.getPC()
+        if pc.getFactorSolverType() != "mumps":
+            return
+        for _ in range(MUMPS_REGROWTHS):
+            factor = pc.getFactorMatrix()
+            if factor.getMumpsInfog(1) not in (-8, -9):
+                return
+            relaxation = 2 * max(factor.getMumpsIcntl(14), 1)
+            self.ksp.reset()
+            self.ksp.setOperators(self.K)
+            pc.setFactorSetUpSolverType()
+            pc.getFactorMatrix().setMumpsIcntl(14, relaxation)
+            self.ksp.setUp()
 
     def _allmin(self, values):
         return self.comm.allreduce(float(np.min(values, initial=np.inf)), op=MPI.MIN)
@@ -633,8 +658,11 @@ class PrimalDualSolver:
     def _check_solve(self):
         reason = self.ksp.getConvergedReason()
         if reason < 0:
+            pc = self.ksp.getPC()
+            package = (f" (MUMPS INFOG(1) = {pc.getFactorMatrix().getMumpsInfog(1)})"
+                       if pc.getFactorSolverType() == "mumps" else "")
             raise ConvergenceError(f"primal-dual linear solve (-{PREFIX}) failed: "
-                                   f"{options.reason_name(PETSc.KSP.ConvergedReason, reason)}")
+                                   f"{options.reason_name(PETSc.KSP.ConvergedReason, reason)}{package}")
 
     def destroy(self):
         for obj in (self.ksp, self.K, self.DH, self.HtDH, self.Ht):
