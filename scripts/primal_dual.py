@@ -34,8 +34,8 @@ from petgran.io.output import machine
 
 CASE = "cases/silo_creeping.toml"
 POISEUILLE = "cases/poiseuille.toml"
-MESHES = {1: 670, 2: 2703, 3: 10403}       # Mesh 4 (41509): hours of LU factorisations at a stall
-MESH4 = 41509
+MESHES = {1: 670, 2: 2703, 3: 10403}
+MESH4 = 41509                              # its own part (--part mesh4): 15-20 minutes
 MPIEXEC = ["mpiexec", "-n", "2"]
 MPI_ENV = {"OMPI_ALLOW_RUN_AS_ROOT": "1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1",
            "OMPI_MCA_rmaps_base_oversubscribe": "1"}
@@ -192,7 +192,7 @@ def friction(out, quick):
 def mesh4(out, quick):
     """Mesh 4: the nearly rigid silo (μ = 1, the Cadoux form), the Bingham
     silo (Bi = 0.95) and μ = 0.1, 0.25 (the Coulomb form) at 1e-6, beside
-    the default at FB 1e-2 (μ = 0.5), in one run (about 40 minutes)."""
+    the default at FB 1e-2 (μ = 0.5), in one run."""
     sets = [f"mesh.vertices={MESH4}"]
     coulomb = ["-petgran_solver", "primal_dual", "-petgran_pd_form", "coulomb", "-petgran_tol", "1e-6"]
     return [run("mesh 4, default, FB 1e-2", out, sets, ["-petgran_tol", "1e-2"]),
@@ -236,7 +236,7 @@ def main():
     parser.add_argument("--quick", action="store_true", help="Meshes 1-2 only")
     parser.add_argument("--part", choices=("all", "solvers", "robustness", "auto", "cohesion", "friction", "mesh4"),
                         default="all", help="solvers: primal_dual.md; robustness: robustness.md; auto: auto.md; "
-                        "cohesion: cohesion.md; friction: friction.md; mesh4: mesh4.md (not in all: 40 minutes)")
+                        "cohesion: cohesion.md; friction: friction.md; mesh4: mesh4.md (not in all)")
     args = parser.parse_args()
     os.makedirs(args.out, exist_ok=True)
     if args.part in ("all", "solvers"):
