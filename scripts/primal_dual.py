@@ -167,25 +167,24 @@ def friction(out, quick):
     stress components than velocity dofs), beside the Cadoux form (20
     iterations at most) and the first-order path at FB 1e-2; P2-P1 on Mesh 2
     at μ 0.5."""
-    coulomb = ["-petgran_solver", "primal_dual", "-petgran_pd_form", "coulomb", "-petgran_tol", "1e-6"]
     cadoux = ["-petgran_solver", "primal_dual", "-petgran_pd_form", "cadoux", "-petgran_tol", "1e-6",
               "-petgran_max_it", "20"]
     rows = []
     for mu in (0.1, 0.25, 0.4, 0.45, 0.5):
         for mesh in (m for m in MESHES if not (quick and m > 2)):
             rows.append(run(f"mesh {mesh}, mu {mu}, P2-P1d, Coulomb form, FB 1e-6", out,
-                            [f"mesh.vertices={MESHES[mesh]}", f"rheology.mu={mu}"], coulomb))
+                            [f"mesh.vertices={MESHES[mesh]}", f"rheology.mu={mu}"], COULOMB))
     for mu in (0.55, 0.57, 0.58, 0.6, 0.7, 0.72, 0.75, 0.8, 0.9, 1.0):
         sets = [f"mesh.vertices={MESHES[1]}", f"rheology.mu={mu}"]
         for element in ("P2-P1d", "P2-P1"):
             rows.append(run(f"mesh 1, mu {mu}, {element}, Coulomb form, FB 1e-6", out,
-                            sets + [f"discretisation.element={element}"], coulomb))
+                            sets + [f"discretisation.element={element}"], COULOMB))
         if mu >= 0.6:
             rows.append(run(f"mesh 1, mu {mu}, P2-P1d, Cadoux form, FB 1e-6", out, sets, cadoux))
         rows.append(run(f"mesh 1, mu {mu}, P2-P1d, first-order, FB 1e-2", out, sets,
                         FIRST_ORDER + ["-petgran_tol", "1e-2"]))
     rows.append(run("mesh 2, mu 0.5, P2-P1, Coulomb form, FB 1e-6", out,
-                    [f"mesh.vertices={MESHES[2]}", "discretisation.element=P2-P1"], coulomb))
+                    [f"mesh.vertices={MESHES[2]}", "discretisation.element=P2-P1"], COULOMB))
     return rows
 
 
@@ -194,10 +193,9 @@ def mesh4(out, quick):
     silo (Bi = 0.95) and μ = 0.1, 0.25 (the Coulomb form) at 1e-6, beside
     the default at FB 1e-2 (μ = 0.5), in one run."""
     sets = [f"mesh.vertices={MESH4}"]
-    coulomb = ["-petgran_solver", "primal_dual", "-petgran_pd_form", "coulomb", "-petgran_tol", "1e-6"]
     return [run("mesh 4, default, FB 1e-2", out, sets, ["-petgran_tol", "1e-2"]),
-            run("mesh 4, mu 0.1, Coulomb form, FB 1e-6", out, sets + ["rheology.mu=0.1"], coulomb),
-            run("mesh 4, mu 0.25, Coulomb form, FB 1e-6", out, sets + ["rheology.mu=0.25"], coulomb),
+            run("mesh 4, mu 0.1, Coulomb form, FB 1e-6", out, sets + ["rheology.mu=0.1"], COULOMB),
+            run("mesh 4, mu 0.25, Coulomb form, FB 1e-6", out, sets + ["rheology.mu=0.25"], COULOMB),
             run("mesh 4, mu 1.0, Cadoux form, FB 1e-6", out, sets + ["rheology.mu=1.0"],
                 ["-petgran_solver", "primal_dual", "-petgran_pd_form", "cadoux", "-petgran_tol", "1e-6"]),
             run("mesh 4, Bingham Bi 0.95, primal-dual, AC 1e-6", out, sets + ["rheology.mu=0.0", "rheology.bi=0.95"],
@@ -254,6 +252,7 @@ def main():
 
 
 FIRST_ORDER = ["-petgran_solver", "projected_gradient"]
+COULOMB = ["-petgran_solver", "primal_dual", "-petgran_pd_form", "coulomb", "-petgran_tol", "1e-6"]
 
 
 def solvers(out, quick):

@@ -34,7 +34,7 @@ from petgran.fem import postprocess  # noqa: E402
 from petgran.io import case as cases  # noqa: E402
 from petgran.problems import creeping  # noqa: E402
 from petgran.errors import ConvergenceError  # noqa: E402
-from petgran.solvers.cadoux import HISTORY_COLUMNS  # noqa: E402
+from petgran.solvers.cadoux import labelled  # noqa: E402
 from petgran.io.output import machine  # noqa: E402
 
 MESHES = (670, 2703, 10403, 41509)
@@ -140,7 +140,7 @@ def main():
                 sol, seconds = solve(case, dict(common, petgran_tol=str(tol), **settings))
             except ConvergenceError as err:
                 # the history of a loop that stopped short, for fig15 (none if something else failed)
-                row.update(status=f"not converged: {err}", history=_labelled(err.history))
+                row.update(status=f"not converged: {err}", history=labelled(err.history) if err.history else None)
                 rows.append(row)
                 print(f"{label} {err}", flush=True)
                 continue
@@ -162,13 +162,6 @@ def main():
             rows.append(parallel_row(args, vertices, serial, ref))
     rows.sort(key=lambda r: r["mesh"])       # stable: each mesh keeps its run order
     write(args, rows)
-
-
-def _labelled(history):
-    """A ConvergenceError's history rows as the statistics' labelled columns."""
-    if not history:
-        return None
-    return {name: [row[i] for row in history] for i, name in enumerate(HISTORY_COLUMNS)}
 
 
 class Reference:

@@ -25,7 +25,7 @@ from ..linalg.numbering import Numbering
 from ..linalg.partition import distribute
 from ..rheology import kernels
 from ..rheology.law import Law
-from ..solvers.cadoux import CadouxSolver, FOLD_HISTORY_COLUMNS, HISTORY_COLUMNS, StoppingTest
+from ..solvers.cadoux import CadouxSolver, FOLD_HISTORY_COLUMNS, StoppingTest, labelled
 from ..solvers.inner import inner_solver
 from ..solvers.interior_point import solve_primal
 from ..solvers.primal_dual import PrimalDualSolver, accepts
@@ -166,11 +166,6 @@ def distribute_case(case, comm=None, timings=None, inverse_dt=0.0):
     stage("system")
     ghosts = numbering.velocity[~numbering.velocity_owned]
     return disc, numbering, DistributedSystem(A, H, l, k, owned_weights, fixed, ghosts)
-
-
-def _labelled(rows, columns):
-    """History rows as labelled columns: {column: [values]}."""
-    return {name: [row[i] for row in rows] for i, name in enumerate(columns)}
 
 
 class CreepingProblem:
@@ -368,8 +363,8 @@ class CreepingProblem:
             "alart_curnier_residual": law.alart_curnier(lam, gamma),
             "de_saxce_residual": law.de_saxce(lam, gamma),
             "fischer_burmeister_residual": law.fischer_burmeister(lam, gamma),
-            "history": _labelled(stats.history, HISTORY_COLUMNS),
-            "fold_history": _labelled(stats.fold_history, FOLD_HISTORY_COLUMNS),
+            "history": labelled(stats.history),
+            "fold_history": labelled(stats.fold_history, FOLD_HISTORY_COLUMNS),
         }
 
     def destroy(self):

@@ -35,6 +35,7 @@ from ..fem.assembly import viscous_form
 from ..fem.postprocess import strain_rate_norm
 from ..linalg.delassus import solve, velocity_solver
 from ..rheology import kernels
+from ..solvers.cadoux import labelled
 from .creeping import CreepingProblem, CreepingSolution, distribute_case
 
 HISTORY_COLUMNS = ("iteration", "velocity_change", "max_velocity", "delassus_products",
@@ -125,6 +126,6 @@ def solve_rate_viscosity(case, comm=None):
         system.destroy()
     statistics.update(delassus_products=products, viscosity_iterations=len(history),
                       viscosity_stop="no flow" if rigid else "velocity change",
-                      viscosity_history={name: [row[i] for row in history] for i, name in enumerate(HISTORY_COLUMNS)})
+                      viscosity_history=labelled(history, HISTORY_COLUMNS))
     return CreepingSolution(disc=disc, velocity=velocity, stress=stress, strain=strain, statistics=statistics,
                             timings=timings, cell_fields={"viscosity": _cell_means(basis, eta)}, numbering=numbering)

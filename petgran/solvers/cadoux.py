@@ -138,6 +138,11 @@ HISTORY_COLUMNS = ("iteration", "seconds", "residual")
 FOLD_HISTORY_COLUMNS = ("seconds", "residual")
 
 
+def labelled(rows, columns=HISTORY_COLUMNS):
+    """History rows as labelled columns: {column: [values]}."""
+    return {name: [row[i] for row in rows] for i, name in enumerate(columns)}
+
+
 @dataclass
 class FixedPointStats:
     iterations: int = 0
