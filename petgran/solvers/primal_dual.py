@@ -22,8 +22,9 @@ sparse system with A's sparsity per step,
 
 not symmetric (the friction bound μλ_N couples λ_N into the tangential
 rows: the law is not monotone), so an LU factorisation (MUMPS, serial or
-distributed; prefix ``petgran_pd_``), with iterative refinement
-on (35a) (K's conditioning grows like 1/τ at rigid points).  λ is not unique
+distributed; prefix ``petgran_pd_``); iterative refinement on (35a) is
+an option (K's conditioning grows like 1/τ at rigid points, yet the
+corrections measured 1e-14–1e-6 of δu and changed no run, notes §21).  λ is not unique
 where W = HA⁻¹Hᵀ is rank deficient; the central path picks one, u is
 unique.  Measured limits (bench/primal_dual): the iteration stalls above a μ
 that falls as the mesh is refined (silo: 0.57, 0.40, 0.25 on Meshes 1-3; K
@@ -54,7 +55,7 @@ from ..errors import ConvergenceError, InputError
 from .cadoux import Progress, shift_mixing
 
 PREFIX = "petgran_pd_"
-REFINEMENT = options.declare(PREFIX, "refinement", int, 2, "iterative refinement steps on (35a) per linear solve")
+REFINEMENT = options.declare(PREFIX, "refinement", int, 0, "iterative refinement steps on (35a) per linear solve")
 BOUNDARY_FRACTION = options.declare(PREFIX, "boundary_fraction", float, 0.99, "fraction of the step to the "
                                     "cone boundary taken, in (0, 1)")
 FORMS = ("coulomb", "cadoux")
