@@ -179,9 +179,14 @@ def _run(case, out):
                     f"{stats['fixed_point_iterations']} fixed-point iterations{last} "
                     f"({stats['delassus_products']} Delassus products, ")
             before = stats.get("handed_over")
-            handed = (f" after the first-order solver stopped at {before['residual']:.2e} "
-                      f"({before['fixed_point_iterations']} fixed-point iterations, {before['delassus_products']} "
-                      "Delassus products)" if before else "")
+            handed = ""
+            if before:
+                why = "spent -petgran_auto_products" if before["budget_spent"] else "stopped"
+                handed = (f" after the first-order solver {why} at {before['residual']:.2e} "
+                          f"({before['fixed_point_iterations']} fixed-point iterations, "
+                          f"{before['delassus_products']} Delassus products)")
+            if "primal_dual_failure" in stats:
+                handed += ", the primal-dual interior point failing there, and the first-order path resumed"
             print(f"petgran: converged in {viscosity}{work}"
                   f"{stats['stopping_residual_kind'].replace('_', '-')} residual "
                   f"{stats['stopping_residual']:.2e} < {stats['stopping_test']['tol']:.0e}){handed} in "

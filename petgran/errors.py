@@ -10,6 +10,8 @@ class ConvergenceError(RuntimeError):
     why; ``residual``, ``iterations`` and ``history`` (rows of iteration,
     seconds, residual): where it stopped and how it got there, when known."""
 
-    def __init__(self, message, residual=None, iterations=None, history=None):
+    def __init__(self, message, residual=None, iterations=None, history=None, spent=False):
         super().__init__(message)
         self.residual, self.iterations, self.history = residual, iterations, history
+        self.spent = spent          # stopped by a caller's budget, not by its own tests
+        self.stress = None          # the last λ where the caller keeps it (a warm start)

@@ -66,7 +66,8 @@ def run(name, out, sets=(), opts=(), ranks=1, case=CASE):
            "factorisations": solver.get("factorisations"), "delassus_products": solver.get("delassus_products"),
            "interior_point_iterations": solver.get("interior_point_iterations"),
            "residual": solver.get("stopping_residual"), "solve_seconds": summary.get("timings", {}).get("solve"),
-           "handed_over": solver.get("handed_over"), "form": solver.get("primal_dual_form")}
+           "handed_over": solver.get("handed_over"), "form": solver.get("primal_dual_form"),
+           "resumed": "primal_dual_failure" in solver}
     if done.returncode != 0:           # a failure's summary has no statistics: its message has them
         reached = re.search(r"residual ([0-9.e+-]+) > .* after (\d+) iterations", row["message"])
         if reached:
@@ -122,8 +123,10 @@ def robustness(out, quick):
 def hand_over(out, quick):
     """The default (-petgran_solver auto) beside the first-order path alone
     and the interior point alone, one after the other in the same run: where
-    the first-order path converges (auto is it), where it stagnates and
-    hands over, and the cylinder's and Bagnold's shipped cases."""
+    the first-order path converges (auto is it), where it stagnates or
+    spends -petgran_auto_products and hands over, the cylinder's and
+    Bagnold's shipped cases, and the cylinder handed over early, where the
+    interior point fails and the first-order path resumes."""
     mesh1, mesh2 = [f"mesh.vertices={MESHES[1]}"], [f"mesh.vertices={MESHES[2]}"]
     fb = lambda tol: ["-petgran_tol", tol]                                      # noqa: E731
     runs = [("mesh 1, FB 1e-2", mesh1, fb("1e-2"), CASE), ("mesh 1, FB 1e-4", mesh1, fb("1e-4"), CASE),
@@ -131,6 +134,8 @@ def hand_over(out, quick):
             ("mesh 1, Bingham Bi 0.95, AC 1e-6", mesh1 + ["rheology.mu=0.0", "rheology.bi=0.95"],
              ["-petgran_residual", "alart_curnier"] + fb("1e-6"), CASE),
             ("cylinder, FB 1e-3", [], [], "cases/cylinder.toml"), ("Bagnold, FB 1e-4", [], [], "cases/bagnold.toml")]
+    # the hand-over where the interior point fails: the cylinder handed over early, then resumed
+    early = [("cylinder, FB 1e-3, -petgran_auto_products 500", "cases/cylinder.toml")]
     if not quick:
         runs[2:2] = [("mesh 2, FB 1e-3", mesh2, fb("1e-3"), CASE),
                      ("mesh 2, mu 1, FB 1e-6", mesh2 + ["rheology.mu=1.0"], fb("1e-6"), CASE)]
@@ -138,6 +143,8 @@ def hand_over(out, quick):
     for label, sets, opts, case in runs:
         for solver, name in (("auto", "auto"), ("projected_gradient", "first-order"), ("primal_dual", "primal-dual")):
             rows.append(run(f"{label}, {name}", out, sets, ["-petgran_solver", solver] + opts, case=case))
+    for label, case in early:
+        rows.append(run(f"{label}, auto", out, (), ["-petgran_auto_products", "500"], case=case))
     return rows
 
 
@@ -210,8 +217,9 @@ def table(rows):
         work = r["factorisations"] if r["solver"] == "primal_dual" else (
             r["interior_point_iterations"] if r["solver"] == "interior_point" else r["delassus_products"])
         before = r.get("handed_over")
-        if before:                 # auto: the first-order attempt, then the interior point
-            work = f"{before['delassus_products']} products, then {work}"
+        if before:                 # auto: the first-order attempt, then the interior point (or again the first)
+            work = f"{before['delassus_products']} products, then " + (
+                f"{work - before['delassus_products']} products" if r.get("resumed") else f"{work}")
         residual = f"{r['residual']:.2e}" if r["residual"] is not None else "-"
         seconds = f"{r['solve_seconds']:.2f}" if r["solve_seconds"] is not None else "-"
         status = ("converged" if r["status"] == 0 else "stagnated" if "stagnated" in r["message"] else
@@ -221,7 +229,8 @@ def table(rows):
         work = "-" if work is None else work
         solver = r["solver"] + (" (cadoux)" if "cadoux" in r["options"] or r.get("form") == "cadoux" else "")
         if before:
-            solver = f"auto: projected_gradient → {solver}"
+            solver = ("auto: projected_gradient → primal_dual (failed) → projected_gradient" if r.get("resumed")
+                      else f"auto: projected_gradient → {solver}")
         iterations = (f"{before['fixed_point_iterations']}, then {r['iterations']}" if before else r["iterations"])
         lines.append(f"| {r['name']} | {r['ranks']} | {solver} | {iterations} | {work} | {seconds} | "
                      f"{residual} | {status} |")

@@ -8,7 +8,8 @@ a stalled fold; --options="-petgran_inner_fold 0": the Cadoux loop alone).
 
 Table 2 has one mesh per size, and near the tolerance the loop's path
 depends on the mesh, so a setting is judged here on families of meshes of
-about the same size.  Every run: FB residual, stagnation test off,
+about the same size.  Every run: the first-order path alone
+(-petgran_solver projected_gradient), FB residual, stagnation test off,
 -petgran_max_it 400, one after the other in this process, plus the PETSc
 options of --options (judge any setting on the families).  Writes
 OUT/robustness.md and OUT/robustness.json.
@@ -51,8 +52,8 @@ def parse_options(text):
 
 def run(vertices, tol, factor, extra):
     case = cases.load("cases/silo_creeping.toml", [f"mesh.vertices={vertices}"])
-    settings = {"petgran_residual": "fischer_burmeister", "petgran_tol": str(tol),
-                "petgran_inner_factor": str(factor), "petgran_stagnation": "0",
+    settings = {"petgran_solver": "projected_gradient", "petgran_residual": "fischer_burmeister",
+                "petgran_tol": str(tol), "petgran_inner_factor": str(factor), "petgran_stagnation": "0",
                 "petgran_max_it": str(MAX_IT), **extra}
     row = {"vertices": vertices, "tol": tol, "factor": factor}
     try:

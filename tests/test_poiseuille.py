@@ -214,6 +214,7 @@ REFERENCE_RUN = ("rheology.bi=0.3",)
 @pytest.mark.parametrize("method", ["apgd", "spg", "pg", "admm"])
 def test_inner_methods_agree(petsc_options, method):
     _, reference_solution, _ = solved(*REFERENCE_RUN, h=1 / 8)
+    petsc_options.set("petgran_solver", "projected_gradient")    # (spg and pg take more than auto's budget)
     petsc_options.set("petgran_inner_method", method)
     solution = solve_creeping(poiseuille(*REFERENCE_RUN, h=1 / 8))
     assert solution.statistics["inner_method"] == method

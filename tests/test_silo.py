@@ -18,6 +18,12 @@ SILO = CASES / "silo_creeping.toml"
 FB_TOL = 1e-3
 
 
+@pytest.fixture(autouse=True)
+def _first_order_path(petsc_options):
+    """These are the first-order path's tests: no hand-over of the default's."""
+    petsc_options.set("petgran_solver", "projected_gradient")
+
+
 def silo(*overrides):
     return cases.load(SILO, list(overrides))
 

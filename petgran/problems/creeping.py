@@ -32,9 +32,16 @@ from ..solvers.primal_dual import PrimalDualSolver, accepts
 
 SOLVERS = ("auto", "projected_gradient", "primal_dual", "interior_point")
 SOLVER = options.declare("petgran_", "solver", str, SOLVERS[0], "creeping-flow solver: auto (projected_gradient, "
-                         "handed over to primal_dual where it stops above the tolerance), the dual Cadoux fixed "
-                         "point with the TAO inner solver, petgran's primal-dual interior point on (u, lambda), "
-                         "or the primal SOCP (Alg. 3) with Clarabel", SOLVERS)
+                         "handed over to primal_dual where it stops above the tolerance or spends "
+                         "-petgran_auto_products), the dual Cadoux fixed point with the TAO inner solver, "
+                         "petgran's primal-dual interior point on (u, lambda), or the primal SOCP (Alg. 3) with "
+                         "Clarabel", SOLVERS)
+# Measured (bench/primal_dual/auto.md, mesh4.md): the interior point's whole solve takes the time of 590-1380
+# Delassus products on the silo's Meshes 1-4; every shipped case converges by the first-order path within 1100
+HANDOVER = options.declare("petgran_", "auto_products", int, 2000, "auto: Delassus products after which a "
+                           "first-order solve still above the tolerance is handed over to the primal-dual "
+                           "interior point (0: only where it stagnates); if that fails, the first-order path "
+                           "resumes from where it stopped")
 
 
 @dataclass
@@ -173,11 +180,11 @@ class CreepingProblem:
     :class:`DistributedSystem` (A, H, l, k) of this rank's ``disc`` and its
     ``numbering`` (:func:`distribute_case`); :meth:`solve` many times.
     ``auto`` (the default) is the first-order path; a solve of it that stops
-    above the tolerance (stagnation or budget) is done again by the
-    primal-dual interior point, set up at the first such solve, where that
-    takes the law: the first-order path wins where it converges, the interior
-    point where it stagnates (tight tolerances, nearly rigid flows:
-    bench/primal_dual).
+    above the tolerance (stagnation or budget) or spends -petgran_auto_products
+    there is done again by the primal-dual interior point, set up at the
+    first such solve, where that takes the law: the first-order path wins
+    where it converges, the interior point where it stagnates or crawls
+    (tight tolerances, nearly rigid flows, Bingham: bench/primal_dual).
     ``scale``: the stress of a unit strain rate per constraint point of disc
     (η_r = 2/Re by default), the metric in which the law's residuals are
     measured.  ``stiffened``: where WΞW ≠ W, ADMM's λ-step through a second
@@ -206,6 +213,9 @@ class CreepingProblem:
             self.setup_products = self.setup_ksp_iterations = 0
         else:
             self.primal_dual = None          # auto: set up at the first hand-over
+            self.handover = options.read(HANDOVER) if self.kind == "auto" else 0
+            if self.handover < 0:
+                raise InputError(f"-petgran_auto_products must be >= 0, got {self.handover}")
             self._distribute(disc, system, rheology, scale, numbering)
             coordinates = partial(dof_coordinates, disc, numbering)    # (for an AMG only)
             self.ksp = velocity_solver(self.A, coordinates, system.ghosts)
@@ -253,32 +263,47 @@ class CreepingProblem:
 
     def _auto(self, l, k, lam0):
         """The first-order path, and the interior point where it stops above
-        the tolerance; the statistics of the one that converged, with the
-        first-order attempt's under ``handed_over``."""
+        the tolerance (stagnation, its budget, or -petgran_auto_products spent);
+        where the interior point fails after the products were spent, the
+        first-order path again from where it stopped.  The statistics of the
+        solve that converged, with the first-order attempt's under
+        ``handed_over`` (and the interior point's failure under
+        ``primal_dual_failure``)."""
         start, (products, ksp_before) = time.perf_counter(), self._counts()
+        budget = ((lambda: self._counts()[0] - products >= self.handover) if self.handover and accepts(self.law)
+                  else None)
         try:
-            return self._first_order(l, k, lam0)
+            return self._first_order(l, k, lam0, budget)
         except ConvergenceError as first:
             if first.residual is None or not accepts(self.law):   # a failed velocity solve, or a law it refuses
                 raise
-            stopped = (f"the first-order solver stopped at {self.test.kind} residual {first.residual:.3e} after "
-                       f"{first.iterations} fixed-point iterations")
-            spent = {"solver": "projected_gradient", "residual": first.residual,
-                     "fixed_point_iterations": first.iterations,
-                     "delassus_products": self._counts()[0] - products,
-                     "ksp_iterations": self._counts()[1] - ksp_before, "seconds": time.perf_counter() - start}
+            attempt = first
+        spent = {"solver": "projected_gradient", "residual": attempt.residual,
+                 "fixed_point_iterations": attempt.iterations, "budget_spent": attempt.spent,
+                 "delassus_products": self._counts()[0] - products,
+                 "ksp_iterations": self._counts()[1] - ksp_before, "seconds": time.perf_counter() - start}
+        stopped = (f"the first-order solver {'spent -petgran_auto_products' if attempt.spent else 'stopped'} at "
+                   f"{self.test.kind} residual {attempt.residual:.3e} after {attempt.iterations} fixed-point "
+                   f"iterations")
         if self.primal_dual is None:
             self.primal_dual = PrimalDualSolver(self.A, self.H, self.law, self.test, self.disc.stress_size)
         try:
             velocity, stress, strain, statistics = self._primal_dual(l, k)
         except ConvergenceError as then:
-            raise ConvergenceError(f"{stopped}; handed over to the primal-dual interior point "
-                                   f"({self.primal_dual.form} form): {then}") from None
-        statistics.update(handed_over=spent, delassus_products=spent["delassus_products"],
-                          seconds=statistics["seconds"] + spent["seconds"])
+            handed = (f"{stopped}; handed over to the primal-dual interior point ({self.primal_dual.form} form): "
+                      f"{then}")
+            if not attempt.spent:
+                raise ConvergenceError(handed) from None
+            try:                                  # the first-order path was converging: it goes on
+                velocity, stress, strain, statistics = self._first_order(l, k, attempt.stress)
+            except ConvergenceError as last:
+                raise ConvergenceError(f"{handed}; resumed, the first-order solver: {last}") from None
+            statistics.update(primal_dual_failure=str(then))
+        statistics.update(handed_over=spent, delassus_products=statistics["delassus_products"] +
+                          spent["delassus_products"], seconds=time.perf_counter() - start)
         return velocity, stress, strain, statistics
 
-    def _first_order(self, l, k, lam0):
+    def _first_order(self, l, k, lam0, budget=None):
         numbering = self.numbering
         start = time.perf_counter()
         products, ksp_before = self._counts()
@@ -290,7 +315,11 @@ class CreepingProblem:
         w.axpy(1.0, k_p)
         lam = numbering.vector(self._no_stress() if lam0 is None else np.ravel(lam0), "stress")
         try:
-            stats, gamma = self.cadoux.solve(w, lam)
+            try:
+                stats, gamma = self.cadoux.solve(w, lam, budget)
+            except ConvergenceError as error:
+                error.stress = numbering.local_values(lam, "stress")
+                raise
             rhs = l_p.duplicate()
             self.H.multTranspose(lam, rhs)
             rhs.axpy(1.0, l_p)

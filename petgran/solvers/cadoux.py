@@ -163,6 +163,7 @@ class Progress:
         self.stats = FixedPointStats(residual_kind=test.kind)
         self.start = time.perf_counter()
         self.best, self.best_it, self.stagnated = float("inf"), 0, False
+        self.spent = False          # stopped by the caller's budget
 
     def done(self, it, residual):
         """Record iteration it; True when the loop must end (converged,
@@ -193,7 +194,7 @@ class Progress:
         return ConvergenceError(
             f"{self.name} did not converge: {stats.residual_kind} residual {stats.residual:.3e} > "
             f"tolerance {test.tol:.1e} (-petgran_tol) after {stats.iterations} iterations{detail}; {advice}",
-            residual=stats.residual, iterations=stats.iterations, history=stats.history)
+            residual=stats.residual, iterations=stats.iterations, history=stats.history, spent=self.spent)
 
 
 class CadouxSolver:
@@ -218,9 +219,11 @@ class CadouxSolver:
         if not self.inner_factor > 0:
             raise InputError(f"-petgran_inner_factor must be positive, got {self.inner_factor:g}")
 
-    def solve(self, w, lam):
+    def solve(self, w, lam, budget=None):
         """Solve (36) for λ in place (initial guess on entry).  Returns the
-        stats and the final γ (a new Vec)."""
+        stats and the final γ (a new Vec).  ``budget``: a callable, True once
+        the solve has spent its budget (checked between fixed-point
+        iterations): then it stops above the tolerance, λ its last iterate."""
         W, law, tao, context = self.W, self.law, self.tao, self.context
         progress = Progress("fixed point", self.test)
         mixing = self.new_mixing()
@@ -258,6 +261,9 @@ class CadouxSolver:
             residual = law.residual(kind, lam, gamma)
             if progress.done(it, residual):
                 break
+            if budget is not None and budget():
+                progress.spent = True
+                break
             if it - progress.best_it >= STALL_WINDOW:
                 inner_factor = min(inner_factor, STALL_INNER_FACTOR)
             if it == start and cold:
@@ -291,6 +297,8 @@ class CadouxSolver:
         if not stats.converged:
             gamma.destroy()
             last = options.reason_name(Reason, inner_reason) if inner_reason is not None else "none"
+            if progress.spent:
+                raise progress.fail(" (its caller's budget spent)", "a larger budget")
             raise progress.fail(f" (last inner solve: {last})",
                                 "a slow loop near the tolerance may still get there with -petgran_stagnation 0, "
                                 "or stop at a looser -petgran_tol; nearly rigid flows (large mu) converge with "
