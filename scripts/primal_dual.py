@@ -134,8 +134,6 @@ def hand_over(out, quick):
             ("mesh 1, Bingham Bi 0.95, AC 1e-6", mesh1 + ["rheology.mu=0.0", "rheology.bi=0.95"],
              ["-petgran_residual", "alart_curnier"] + fb("1e-6"), CASE),
             ("cylinder, FB 1e-3", [], [], "cases/cylinder.toml"), ("Bagnold, FB 1e-4", [], [], "cases/bagnold.toml")]
-    # the hand-over where the interior point fails: the cylinder handed over early, then resumed
-    early = [("cylinder, FB 1e-3, -petgran_auto_products 500", "cases/cylinder.toml")]
     if not quick:
         runs[2:2] = [("mesh 2, FB 1e-3", mesh2, fb("1e-3"), CASE),
                      ("mesh 2, mu 1, FB 1e-6", mesh2 + ["rheology.mu=1.0"], fb("1e-6"), CASE)]
@@ -143,8 +141,9 @@ def hand_over(out, quick):
     for label, sets, opts, case in runs:
         for solver, name in (("auto", "auto"), ("projected_gradient", "first-order"), ("primal_dual", "primal-dual")):
             rows.append(run(f"{label}, {name}", out, sets, ["-petgran_solver", solver] + opts, case=case))
-    for label, case in early:
-        rows.append(run(f"{label}, auto", out, (), ["-petgran_auto_products", "500"], case=case))
+    # where the interior point fails: the cylinder handed over early, then resumed
+    rows.append(run("cylinder, FB 1e-3, -petgran_auto_products 500, auto", out, (), ["-petgran_auto_products", "500"],
+                    case="cases/cylinder.toml"))
     return rows
 
 

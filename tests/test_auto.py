@@ -58,7 +58,7 @@ def test_when_both_stop_the_message_tells_both():
 
 def test_a_slow_first_order_path_hands_over_once_its_products_are_spent():
     """Bingham Bi = 0.95 at AC 1e-6: the first-order path converges, slowly
-    (measured: 6841 products, 9.6 s, against the interior point's 1.1 s);
+    (measured: 6841 products, 9.5 s, against the interior point's 0.95 s);
     past -petgran_auto_products (here 500) the interior point solves it from
     its own cold start: the solution asked of it directly."""
     bingham = ("rheology.mu=0.0", "rheology.bi=0.95")
