@@ -183,8 +183,9 @@ class CreepingProblem:
     above the tolerance (stagnation or budget) or spends -petgran_auto_products
     there is done again by the primal-dual interior point, set up at the
     first such solve, where that takes the law: the first-order path wins
-    where it converges, the interior point where it stagnates or crawls
-    (tight tolerances, nearly rigid flows, Bingham: bench/primal_dual).
+    where it converges within them, the interior point where it stagnates
+    or crawls (tight tolerances, nearly rigid flows, Bingham:
+    bench/primal_dual).
     ``scale``: the stress of a unit strain rate per constraint point of disc
     (η_r = 2/Re by default), the metric in which the law's residuals are
     measured.  ``stiffened``: where WΞW ≠ W, ADMM's λ-step through a second
