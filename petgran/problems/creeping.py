@@ -271,12 +271,12 @@ class CreepingProblem:
         ``handed_over`` (and the interior point's failure under
         ``primal_dual_failure``)."""
         start, (products, ksp_before) = time.perf_counter(), self._counts()
-        budget = ((lambda: self._counts()[0] - products >= self.handover) if self.handover and accepts(self.law)
-                  else None)
+        takes = accepts(self.law)             # whether the interior point takes this law (a reduction)
+        budget = (lambda: self._counts()[0] - products >= self.handover) if self.handover and takes else None
         try:
             return self._first_order(l, k, lam0, budget)
         except ConvergenceError as first:
-            if first.residual is None or not accepts(self.law):   # a failed velocity solve, or a law it refuses
+            if first.residual is None or not takes:   # a failed velocity solve, or a law it refuses
                 raise
             attempt = first
         spent = {"solver": "projected_gradient", "residual": attempt.residual,
