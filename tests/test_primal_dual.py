@@ -12,7 +12,7 @@ from mpi4py import MPI
 from conftest import CASES, OptionsGuard
 from petgran.errors import ConvergenceError, InputError
 from petgran.io import case as cases
-from petgran.problems.creeping import solve_creeping
+from petgran.problems.creeping import CreepingProblem, distribute_case, solve_creeping
 from petgran.solvers.primal_dual import (INNER_WINDOW, PrimalDualSolver, ShiftedCohesivePoints, ShiftedPoints,
                                         accepts, inside_step, nesterov_todd, step_to_boundary)
 
@@ -113,6 +113,34 @@ def test_continuous_stress_takes_the_coulomb_form_past_mu_0_57():
     stats = solve("rheology.mu=0.7", "discretisation.element=P2-P1").statistics
     assert stats["converged"] and stats["fischer_burmeister_residual"] < 1e-6
     assert stats["primal_dual_iterations"] <= ITERATION_BOUND
+
+
+def test_the_newton_matrix_is_a_plus_ht_d_h_at_every_factorisation(petsc_options):
+    """K = A + HᵀDH, D one random s × s block per point: as first built and
+    again in the kept pattern (its values refreshed by a copy and an axpy),
+    the Dirichlet rows (identity rows of A, empty columns of H) included."""
+    petsc_options.set("petgran_solver", "primal_dual")
+    case = silo("mesh.vertices=102")
+    disc, numbering, system = distribute_case(case)
+    problem = CreepingProblem(disc, system, case["rheology"], numbering=numbering)
+    solver, A, H = problem.primal_dual, problem.A, problem.H
+    n, s = solver.law.n, solver.s
+    rng = np.random.default_rng(3)
+    x, Ax = A.createVecs()
+    Hx, DHx = H.createVecs()[1], H.createVecs()[1]
+    expected, Kx = x.duplicate(), x.duplicate()
+    x.array[:] = rng.normal(size=x.getLocalSize())
+    for _ in range(2):
+        D = rng.normal(size=(n, s, s))
+        solver._factor(D)
+        A.mult(x, Ax)
+        H.mult(x, Hx)
+        DHx.array[:] = np.einsum("nij,nj->ni", D, Hx.array.reshape(n, s)).ravel()
+        H.multTranspose(DHx, expected)
+        expected.axpy(1.0, Ax)
+        solver.K.mult(x, Kx)
+        assert np.allclose(Kx.array, expected.array, rtol=1e-12, atol=1e-12 * np.abs(expected.array).max())
+    problem.destroy()
 
 
 @pytest.mark.parametrize("cohesion", [False, True])

@@ -389,8 +389,8 @@ class PrimalDualSolver:
                              f"{self.inner_gap:g}")
         self.Ht = H.transpose(PETSc.Mat())
         self.s = stress_size
-        self._block_pattern()
-        self.K = self.DH = self.HtDH = None
+        self._augmented()
+        self.K = self.DH = self.HtDH = self.A_K = None
         self.ksp = PETSc.KSP().create(comm=A.getComm())
         self.ksp.setOptionsPrefix(PREFIX)
         self.ksp.setType(PETSc.KSP.Type.PREONLY)
@@ -408,29 +408,52 @@ class PrimalDualSolver:
         self.ksp.setFromOptions()
         self.factorisations = 0
 
-    def _block_pattern(self):
-        """CSR pattern of a block-diagonal stress matrix over the owned points."""
+    def _augmented(self):
+        """H̃ = [H; I] and the CSR pattern of D̃ = diag(D, 0) (D: one s × s block per owned point): H̃ᵀD̃H̃ =
+        HᵀDH with a structural diagonal, so that its pattern holds A's (whose Dirichlet rows are identity
+        rows, where H's columns are empty) and K = A + HᵀDH is a copy and an axpy of value arrays (PETSc
+        adds a subset pattern row by row: 7 % of the silo's Mesh 4 solve)."""
         n, s = self.law.n, self.s
-        start = self.H.getOwnershipRange()[0]
-        self.indptr = np.arange(0, n * s * s + 1, s, dtype=PETSc.IntType)
-        self.indices = (start + (np.arange(n * s) // s * s)[:, None] + np.arange(s)).ravel().astype(PETSc.IntType)
+        rows, cols, values = self.H.getValuesCSR()
+        first, last = self.A.getOwnershipRange()
+        own = last - first
+        (stress_local, stress), velocity = self.H.getSizes()
+        self.Hx = PETSc.Mat().createAIJWithArrays(
+            size=((stress_local + own, stress + self.A.getSize()[0]), velocity),
+            csr=(np.concatenate([rows, rows[-1] + np.arange(1, own + 1)]).astype(PETSc.IntType),
+                 np.concatenate([cols, np.arange(first, last)]).astype(PETSc.IntType),
+                 np.concatenate([values, np.ones(own)])), comm=self.A.getComm())
+        self.Hxt = self.Hx.transpose(PETSc.Mat())
+        start = self.Hx.getOwnershipRange()[0]
+        self.indptr = np.concatenate([np.arange(0, n * s * s + 1, s), n * s * s + np.arange(1, own + 1)]
+                                     ).astype(PETSc.IntType)
+        self.indices = np.concatenate([(start + (np.arange(n * s) // s * s)[:, None] + np.arange(s)).ravel(),
+                                       start + n * s + np.arange(own)]).astype(PETSc.IntType)
+        self.padding = np.zeros(own)
 
     def _factor(self, D):
         """K = A + Hᵀ D H (D: (n, s, s) blocks) and its factorisation; after
         the first call the products and K keep their patterns."""
-        size = self.H.getSizes()[0]
-        Dm = PETSc.Mat().createAIJWithArrays(size=(size, size), csr=(self.indptr, self.indices, D.ravel()),
-                                             comm=self.A.getComm())
+        structure = PETSc.Mat.Structure
+        size = self.Hx.getSizes()[0]
+        Dm = PETSc.Mat().createAIJWithArrays(size=(size, size), comm=self.A.getComm(),
+                                             csr=(self.indptr, self.indices, np.concatenate([D.ravel(),
+                                                                                             self.padding])))
         if self.K is None:
-            self.DH = Dm.matMult(self.H)
-            self.HtDH = self.Ht.matMult(self.DH)
-            self.K = self.A.copy()
-            self.K.axpy(1.0, self.HtDH, structure=PETSc.Mat.Structure.DIFFERENT_NONZERO_PATTERN)
+            self.DH = Dm.matMult(self.Hx)
+            self.HtDH = self.Hxt.matMult(self.DH)
+            self.K = self.HtDH.copy()
+            self.K.axpy(1.0, self.A, structure=structure.DIFFERENT_NONZERO_PATTERN)
+            self.A_K = self.K.duplicate()                  # A in K's pattern
+            self.A_K.axpy(1.0, self.A, structure=structure.SUBSET_NONZERO_PATTERN)
+            nonzeros = [M.getInfo(PETSc.Mat.InfoType.GLOBAL_SUM)["nz_used"] for M in (self.K, self.HtDH)]
+            self.product_structure = (structure.SAME_NONZERO_PATTERN if nonzeros[0] == nonzeros[1]
+                                      else structure.SUBSET_NONZERO_PATTERN)
         else:
-            Dm.matMult(self.H, result=self.DH)
-            self.Ht.matMult(self.DH, result=self.HtDH)
-            self.A.copy(self.K, structure=PETSc.Mat.Structure.SUBSET_NONZERO_PATTERN)
-            self.K.axpy(1.0, self.HtDH, structure=PETSc.Mat.Structure.SUBSET_NONZERO_PATTERN)
+            Dm.matMult(self.Hx, result=self.DH)
+            self.Hxt.matMult(self.DH, result=self.HtDH)
+            self.A_K.copy(self.K, structure=structure.SAME_NONZERO_PATTERN)
+            self.K.axpy(1.0, self.HtDH, structure=self.product_structure)
         Dm.destroy()
         self.ksp.setOperators(self.K)
         self.ksp.setUp()
@@ -666,6 +689,6 @@ class PrimalDualSolver:
                                    f"{options.reason_name(PETSc.KSP.ConvergedReason, reason)}{package}")
 
     def destroy(self):
-        for obj in (self.ksp, self.K, self.DH, self.HtDH, self.Ht):
+        for obj in (self.ksp, self.K, self.DH, self.HtDH, self.A_K, self.Hx, self.Hxt, self.Ht):
             if obj is not None:
                 obj.destroy()
