@@ -491,7 +491,11 @@ class PrimalDualSolver:
             progress = Progress("primal-dual interior point", self.test)
             factorisations = self.factorisations
             points = (CohesivePoints if self.cohesive else CoulombPoints)(self.law.xi, self.law.mu, self.law.bi)
-            u, lam, gamma = self._interior_point(l, k, points, progress)
+            start = self._free_velocity(l)
+            try:
+                u, lam, gamma = self._interior_point(l, k, points, progress, start)
+            finally:
+                start.destroy()
         else:
             progress, factorisations, (u, lam, gamma) = self._cadoux(l, k)
         stats = progress.stats
@@ -511,33 +515,45 @@ class PrimalDualSolver:
         mixing = shift_mixing(self.comm)()
         shift = np.zeros(law.n)
         u = lam = gamma = None
-        for it in range(self.test.max_it + 1):
-            if it > 0:
-                if progress.done(it, law.residual(self.test.kind, lam, gamma)):
-                    break
-                shift = mixing.update(shift, law.shift(gamma)[:, 0])
-                for vec in (u, lam, gamma):
-                    vec.destroy()
-            points = (ShiftedCohesivePoints(law.xi, law.mu, law.bi, shift) if self.cohesive else
-                      ShiftedPoints(law.xi, law.mu, shift))
-            u, lam, gamma = self._interior_point(l, k, points, None)
+        start = self._free_velocity(l)
+        try:
+            for it in range(self.test.max_it + 1):
+                if it > 0:
+                    if progress.done(it, law.residual(self.test.kind, lam, gamma)):
+                        break
+                    shift = mixing.update(shift, law.shift(gamma)[:, 0])
+                    for vec in (u, lam, gamma):
+                        vec.destroy()
+                points = (ShiftedCohesivePoints(law.xi, law.mu, law.bi, shift) if self.cohesive else
+                          ShiftedPoints(law.xi, law.mu, shift))
+                u, lam, gamma = self._interior_point(l, k, points, None, start)
+        finally:
+            start.destroy()
         return progress, factorisations, (u, lam, gamma)
 
-    def _interior_point(self, l, k, points, progress):
+    def _free_velocity(self, l):
+        """u = A⁻¹l (K at D = 0), where every interior point starts (each
+        SOCQP of a Cadoux-form solve: one factorisation for them all)."""
+        self._factor(np.zeros((self.law.n, self.s, self.s)))
+        u = self.A.createVecs()[0]
+        self.ksp.solve(l, u)
+        self._check_solve()
+        return u
+
+    def _interior_point(self, l, k, points, progress, start):
         """Mehrotra's predictor–corrector on the pairs of ``points`` from a
-        cold start; with ``progress``, until its stopping test on (λ, γ)
+        cold start at u = ``start`` (:meth:`_free_velocity`), λ = 0; with
+        ``progress``, until its stopping test on (λ, γ)
         passes, else until the mean complementarity and the fraction of the
         start's infeasibility left are below -petgran_pd_inner_gap."""
         law, H, A = self.law, self.H, self.A
         n, s = law.n, self.s
         e = np.eye(s)[0]
-        u, r1 = A.createVecs()
+        u, r1 = start.copy(), start.duplicate()
         lam = H.createVecs()[1]
         gamma = lam.duplicate()
         work_u, work_q = u.duplicate(), lam.duplicate()
-        # start: u = A⁻¹l through K = A (D = 0), λ = 0, unit cone points
-        self._factor(np.zeros((n, s, s)))
-        self.ksp.solve(l, u)
+        # start: u = A⁻¹l, λ = 0, unit cone points
         lam.set(0.0)
         H.mult(u, gamma)
         gamma.axpy(1.0, k)
