@@ -66,7 +66,7 @@ case-silo-fields: setup
 	$(PY) scripts/silo_fields.py --out $(OUT)/silo_fields
 
 # The primal-dual interior point against the default and Clarabel, its hard cases and its reach in mu by mesh
-# (QUICK=1: Meshes 1-2; Mesh 4: scripts/primal_dual.py --part mesh4)
+# (QUICK=1: Meshes 1-2; Mesh 4 and the mu limit by mesh: scripts/primal_dual.py --part mesh4, --part limits)
 bench-primal-dual: setup
 	$(PY) scripts/primal_dual.py --out bench/primal_dual $(if $(QUICK),--quick)
 

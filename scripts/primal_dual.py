@@ -20,7 +20,8 @@ iterations, the factorisations, Delassus products or Clarabel iterations,
 the solve time and the residual reached, or why it stopped (robustness
 rows in OUT/robustness.md, the default's in OUT/auto.md, cohesion's in
 OUT/cohesion.md, the μ sweep's in OUT/friction.md; --part picks one table;
-``--part mesh4``, not in the others, runs Mesh 4's cases into OUT/mesh4.md).
+``--part mesh4`` and ``--part limits``, not in the others, run Mesh 4's cases
+into OUT/mesh4.md and the μ limit per mesh, Meshes 1-4, into OUT/limits.md).
 --quick: Meshes 1-2 only.
 """
 import argparse
@@ -30,12 +31,18 @@ import re
 import subprocess
 import sys
 
+import petgran  # noqa: F401  (first: one BLAS thread, see petgran/__init__.py)
+import numpy as np
+
 from petgran.io.output import machine
 
 CASE = "cases/silo_creeping.toml"
 POISEUILLE = "cases/poiseuille.toml"
 MESHES = {1: 670, 2: 2703, 3: 10403}
 MESH4 = 41509                              # its own part (--part mesh4): 15-20 minutes
+# per mesh, the μ last reached and the first not by the Coulomb form at FB 1e-6 (P2-P1d; one run each,
+# bench/primal_dual/notes.md §24); --part limits runs both sides: about 10 minutes
+LIMITS = {1: (0.57, 0.58), 2: (0.44, 0.45), 3: (0.36, 0.375), 4: (0.225, 0.25)}
 MPIEXEC = ["mpiexec", "-n", "2"]
 MPI_ENV = {"OMPI_ALLOW_RUN_AS_ROOT": "1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1",
            "OMPI_MCA_rmaps_base_oversubscribe": "1"}
@@ -240,9 +247,11 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="bench/primal_dual")
     parser.add_argument("--quick", action="store_true", help="Meshes 1-2 only")
-    parser.add_argument("--part", choices=("all", "solvers", "robustness", "auto", "cohesion", "friction", "mesh4"),
+    parser.add_argument("--part", choices=("all", "solvers", "robustness", "auto", "cohesion", "friction", "mesh4",
+                                           "limits"),
                         default="all", help="solvers: primal_dual.md; robustness: robustness.md; auto: auto.md; "
-                        "cohesion: cohesion.md; friction: friction.md; mesh4: mesh4.md (not in all)")
+                        "cohesion: cohesion.md; friction: friction.md; mesh4: mesh4.md, limits: limits.md "
+                        "(these two not in all)")
     args = parser.parse_args()
     os.makedirs(args.out, exist_ok=True)
     if args.part in ("all", "solvers"):
@@ -257,6 +266,9 @@ def main():
         write(args.out, "friction", "The silo across the friction coefficient", friction(args.out, args.quick))
     if args.part == "mesh4":
         write(args.out, "mesh4", "Mesh 4", mesh4(args.out, args.quick))
+    if args.part == "limits":
+        rows = limits(args.out, args.quick)
+        write(args.out, "limits", "The μ the Coulomb form reaches, by mesh", rows, fitted_limit(rows))
 
 
 FIRST_ORDER = ["-petgran_solver", "projected_gradient"]
@@ -292,7 +304,32 @@ def solvers(out, quick):
     return rows
 
 
-def write(out, name, title, rows):
+def limits(out, quick):
+    """The Coulomb form at FB 1e-6 either side of the μ it reaches (LIMITS), Meshes 1-4 (1-2 quick)."""
+    return [run(f"mesh {mesh}, mu {mu}, P2-P1d, Coulomb form, FB 1e-6", out,
+                [f"mesh.vertices={MESHES.get(mesh, MESH4)}", f"rheology.mu={mu}"], COULOMB)
+            for mesh, pair in LIMITS.items() if not (quick and mesh > 2) for mu in pair]
+
+
+def fitted_limit(rows):
+    """μ_limit ∝ h^p by least squares over the bracket midpoints (h ∝ vertices^-1/2), where each mesh's
+    lower μ converged and its upper did not; else which bracket failed."""
+    midpoints, vertices = [], []
+    for below, above in zip(rows[::2], rows[1::2]):
+        if below["status"] != 0 or above["status"] == 0:
+            return f"No fit: {below['name']} / {above['name']} do not bracket the limit."
+        mus = [float(next(a for a in r["sets"] if a.startswith("rheology.mu=")).split("=")[1])
+               for r in (below, above)]
+        midpoints.append(sum(mus) / 2)
+        vertices.append(float(next(a for a in below["sets"] if a.startswith("mesh.vertices=")).split("=")[1]))
+    h = [(vertices[0] / v) ** 0.5 for v in vertices]
+    p = np.polyfit(np.log(h), np.log(midpoints), 1)[0]
+    local = [np.log(m0 / m1) / np.log(h0 / h1) for m0, m1, h0, h1 in zip(midpoints, midpoints[1:], h, h[1:])]
+    return (f"Fit over the bracket midpoints {', '.join(f'{m:.4g}' for m in midpoints)} (h ∝ vertices^-1/2): "
+            f"μ_limit ∝ h^{p:.2f}; from one mesh to the next {', '.join(f'{q:.2f}' for q in local)}.")
+
+
+def write(out, name, title, rows, footer=""):
     info = machine()
     with open(os.path.join(out, f"{name}.json"), "w") as f:
         json.dump({"machine": info, "rows": rows}, f, indent=1)
@@ -301,8 +338,10 @@ def write(out, name, title, rows):
                 f"\n\nMachine: {info['cpu']}, {info['cores']} cores.  Silo of Table 2 (μ = 0.5, Re = 1, P2-P1d) "
                 "unless named; residual = FB (max over points) or AC where named.  Iterations: interior-point "
                 "iterations (primal_dual), fixed-point iterations (the others and the Cadoux form).\n\n"
-                + table(rows) + "\n")
+                + table(rows) + "\n" + (f"\n{footer}\n" if footer else ""))
     print(table(rows))
+    if footer:
+        print(footer)
 
 
 if __name__ == "__main__":

@@ -175,3 +175,24 @@ def test_silo_fits_recover_a_known_law_and_a_contrast(tmp_path):
     table = (tmp_path / "contrast" / "contrast.md").read_text()
     assert "| granular (mu 0.5, Bi 0, Re 100) |" in table and "| Newtonian (mu 0, Bi 0, Re 100) |" in table
     assert (tmp_path / "contrast" / "contrast.png").stat().st_size > 0
+
+
+def test_the_mu_limit_fit_recovers_a_power_of_h_and_refuses_a_broken_bracket():
+    """scripts/primal_dual.py's fit over bracket midpoints, h ∝ vertices^-1/2:
+    midpoints on μ = 0.6 h^0.4 give p = 0.4 back; a bracket whose upper μ
+    converged is named instead of fitted."""
+    sys.path.insert(0, str(ROOT / "scripts"))
+    try:
+        import primal_dual
+    finally:
+        sys.path.pop(0)
+    vertices = [670, 2703, 10403, 41509]
+    rows = []
+    for v in vertices:
+        mid = 0.6 * (vertices[0] / v) ** 0.2
+        for mu, status in ((mid - 0.005, 0), (mid + 0.005, 3)):
+            rows.append({"name": f"{v} {mu:.4f}", "status": status,
+                         "sets": [f"mesh.vertices={v}", f"rheology.mu={mu!r}"]})
+    assert "μ_limit ∝ h^0.40;" in primal_dual.fitted_limit(rows)
+    rows[3]["status"] = 0
+    assert primal_dual.fitted_limit(rows).startswith(f"No fit: {rows[2]['name']} / {rows[3]['name']}")

@@ -27,8 +27,8 @@ an option (K's conditioning grows like 1/τ at rigid points, yet the
 corrections measured 1e-14–1e-6 of δu and changed no run, notes §21).  λ is not unique
 where W = HA⁻¹Hᵀ is rank deficient; the central path picks one, u is
 unique.  Measured limits (bench/primal_dual): the iteration stalls above a μ
-that falls as the mesh is refined (silo: 0.57, 0.40, 0.25 on Meshes 1-3; K
-nearly singular at sliding points, notes §6, §19) and near 0.15 at μ ≥ 0.9.
+that falls as the mesh is refined (silo: 0.57, 0.44, 0.36, 0.225 on Meshes 1-4; K
+nearly singular at sliding points, notes §6, §19, §24) and near 0.15 at μ ≥ 0.9.
 
 The **Cadoux form** is Alg. 1 (the fixed point s ← μ‖γ_T‖, mixed as in the
 dual loop) around the same interior point on the convex SOCQP (37) at each
@@ -69,10 +69,10 @@ INNER_MAX_IT = 200           # interior-point iterations of one SOCQP solve
 INNER_FLOOR, INNER_WINDOW = 1e-10, 5    # a SOCQP solve that stalls below the floor ends there (_solved)
 SMALLEST_STEP = 1e-10        # a step this short means the iteration cannot go on
 MUMPS_REGROWTHS = 6          # ICNTL(14) doubled up to 6 times (20 % to 1280 %) on a short workspace
-ADVICE = ("loosen -petgran_tol; measured stalls (bench/primal_dual/friction.md): the Coulomb form above a mu that "
-          "falls as the mesh is refined (the silo: 0.57, 0.40, 0.25 on Meshes 1-3) and at mu >= 0.9, the Cadoux "
-          "form between mu 0.6 and 0.8; the other -petgran_pd_form, the P2-P1 pair (the silo's Mesh 1: to mu "
-          "0.72), or -petgran_solver projected_gradient at a looser tolerance")
+ADVICE = ("loosen -petgran_tol; measured stalls (bench/primal_dual/limits.md, friction.md): the Coulomb form above "
+          "a mu that falls as the mesh is refined (the silo: 0.57, 0.44, 0.36, 0.225 on Meshes 1-4) and at mu >= 0.9, "
+          "the Cadoux form between mu 0.6 and 0.8; the other -petgran_pd_form, the P2-P1 pair (the silo's Mesh 1: "
+          "to mu 0.72), or -petgran_solver projected_gradient at a looser tolerance")
 
 
 def _mv(M, x):
