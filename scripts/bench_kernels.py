@@ -1,4 +1,4 @@
-"""The compiled kernels (petgran/kernels.py) against the numpy forms of
+"""The compiled kernels (petgran/rheology/kernels.py) against the numpy forms of
 petgran/rheology.py on random points, as many as silo Mesh 4 has:
 median milliseconds of 20 calls each (the in-place projection timed with
 the copy of its input).

@@ -600,14 +600,13 @@ class PrimalDualSolver:
                 def pointwise(P_a, P_y, dg):
                     return points.pointwise(theta, Q, P_a, P_y, dg)
 
-                # δλ = c − D δγ is affine in δγ: D column by column
+                # δλ = c − D δγ, every point law linear in (P_a, P_y, δγ): D column by column
                 zero, none, cones = np.zeros((n, s)), np.zeros(len(a)), np.zeros_like(y)
-                c0, _ = pointwise(none, cones, zero)
                 D = np.empty((n, s, s))
                 for j in range(s):
                     unit = zero.copy()
                     unit[:, j] = 1.0
-                    D[:, :, j] = c0 - pointwise(none, cones, unit)[0]
+                    D[:, :, j] = -pointwise(none, cones, unit)[0]
                 self._factor(D)
 
                 def newton_step(p_a, p_y):
