@@ -190,17 +190,21 @@ def test_two_rank_velocity_solvers_from_the_command_line(choice):
     assert relative_difference(parallel, serial) <= SOLVER_TOLERANCE
 
 
-@pytest.mark.parametrize("overrides, residual", [((), "fischer_burmeister"), (("rheology.bi=0.2",), "alart_curnier")])
+@pytest.mark.parametrize("overrides, residual", [((), "fischer_burmeister"), (("rheology.bi=0.2",), "alart_curnier"),
+                                                 (("discretisation.element=P2-P1",), "fischer_burmeister")])
 def test_parallel_primal_dual_interior_point_is_the_serial_one(petsc_options, overrides, residual):
     """The primal-dual interior point on two ranks (MUMPS LU): the same
     iterates as on one up to rounding, so the same velocity;
-    with cohesion too (measured: 34 iterations against 33)."""
+    with cohesion too (measured: 34 iterations against 33); P2-P1 through
+    the augmented system, its rows numbered rank by rank."""
     petsc_options.set("petgran_solver", "primal_dual")
     petsc_options.set("petgran_residual", residual)
     petsc_options.set("petgran_tol", 1e-4)
     case = cases.load(CASES / "silo_creeping.toml", list(overrides))
     parallel, serial = solve_creeping(case, comm=WORLD), solve_creeping(case, comm=PETSc.COMM_SELF)
     assert parallel.statistics["ranks"] == WORLD.getSize()
+    assert parallel.statistics["primal_dual_system"] == serial.statistics["primal_dual_system"] == (
+        "augmented" if "discretisation.element=P2-P1" in overrides else "reduced")
     assert parallel.statistics["stopping_residual"] < 1e-4
     assert abs(parallel.statistics["primal_dual_iterations"] - serial.statistics["primal_dual_iterations"]) <= 3
     assert relative_difference(parallel, serial) < 1e-4

@@ -13,6 +13,7 @@ from conftest import CASES, OptionsGuard
 from petgran.errors import ConvergenceError, InputError
 from petgran.io import case as cases
 from petgran.problems.creeping import CreepingProblem, distribute_case, solve_creeping
+from petgran.solvers.newton_system import ReducedSystem
 from petgran.solvers.primal_dual import (INNER_WINDOW, PrimalDualSolver, ShiftedCohesivePoints, ShiftedPoints,
                                         accepts, inside_step, nesterov_todd, step_to_boundary)
 
@@ -115,15 +116,20 @@ def test_continuous_stress_takes_the_coulomb_form_past_mu_0_57():
     assert stats["primal_dual_iterations"] <= ITERATION_BOUND
 
 
+def _silo_system(*overrides):
+    case = silo("mesh.vertices=102", *overrides)
+    disc, numbering, system = distribute_case(case)
+    return CreepingProblem(disc, system, case["rheology"], numbering=numbering)
+
+
 def test_the_newton_matrix_is_a_plus_ht_d_h_at_every_factorisation(petsc_options):
     """K = A + HᵀDH, D one random s × s block per point: as first built and
     again in the kept pattern (its values refreshed by a copy and an axpy),
     the Dirichlet rows (identity rows of A, empty columns of H) included."""
     petsc_options.set("petgran_solver", "primal_dual")
-    case = silo("mesh.vertices=102")
-    disc, numbering, system = distribute_case(case)
-    problem = CreepingProblem(disc, system, case["rheology"], numbering=numbering)
+    problem = _silo_system()
     solver, A, H = problem.primal_dual, problem.A, problem.H
+    assert solver.system.name == "reduced"                                  # P2-P1d
     n, s = solver.law.n, solver.s
     rng = np.random.default_rng(3)
     x, Ax = A.createVecs()
@@ -132,14 +138,38 @@ def test_the_newton_matrix_is_a_plus_ht_d_h_at_every_factorisation(petsc_options
     x.array[:] = rng.normal(size=x.getLocalSize())
     for _ in range(2):
         D = rng.normal(size=(n, s, s))
-        solver._factor(D)
+        solver.system.factor(D)
         A.mult(x, Ax)
         H.mult(x, Hx)
         DHx.array[:] = np.einsum("nij,nj->ni", D, Hx.array.reshape(n, s)).ravel()
         H.multTranspose(DHx, expected)
         expected.axpy(1.0, Ax)
-        solver.K.mult(x, Kx)
+        solver.system.K.mult(x, Kx)
         assert np.allclose(Kx.array, expected.array, rtol=1e-12, atol=1e-12 * np.abs(expected.array).max())
+    problem.destroy()
+
+
+def test_the_augmented_step_is_the_reduced_one(petsc_options):
+    """P2-P1 picks the augmented system by default; for the same D (random
+    blocks, well conditioned) and right-hand side its δu is the reduced
+    system's, at the first factorisation and at a later one."""
+    petsc_options.set("petgran_solver", "primal_dual")
+    problem = _silo_system("discretisation.element=P2-P1")
+    solver = problem.primal_dual
+    assert solver.system.name == "augmented"
+    reduced = ReducedSystem(problem.A, problem.H, solver.Ht, solver.law.n, solver.s, "test_pd_", cholesky=False)
+    n, s = solver.law.n, solver.s
+    rng = np.random.default_rng(4)
+    r, du, du_reduced = problem.A.createVecs() + (problem.A.createVecs()[0],)
+    for _ in range(2):
+        D = np.eye(s) * rng.uniform(0.5, 2.0, (n, 1, 1)) + 0.1 * rng.normal(size=(n, s, s))
+        c = rng.normal(size=(n, s))
+        r.array[:] = rng.normal(size=r.getLocalSize())
+        for system, out in ((solver.system, du), (reduced, du_reduced)):
+            system.factor(D)
+            system.solve(r, c, out)
+        assert relative_difference(du.array, du_reduced.array) < 1e-9
+    reduced.destroy()
     problem.destroy()
 
 

@@ -371,8 +371,9 @@ class CreepingProblem:
         velocity = numbering.local_values(u, "velocity")
         stress = numbering.local_values(lam, "stress").reshape(-1, s)
         strain = numbering.local_values(gamma, "stress").reshape(-1, s)
-        ksp = self.primal_dual.ksp
-        statistics.update(solver="primal_dual", primal_dual_form=self.primal_dual.form,
+        system = self.primal_dual.system
+        ksp = system.ksp
+        statistics.update(solver="primal_dual", primal_dual_form=self.primal_dual.form, primal_dual_system=system.name,
                           primal_dual_iterations=stats.iterations,
                           factorisations=stats.inner_iterations, delassus_products=0,
                           pc_type=ksp.getPC().getType(), factor_package=ksp.getPC().getFactorSolverType(),

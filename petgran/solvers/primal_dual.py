@@ -22,7 +22,9 @@ sparse system with A's sparsity per step,
 
 not symmetric (the friction bound μλ_N couples λ_N into the tangential
 rows: the law is not monotone), so an LU factorisation (MUMPS, serial or
-distributed; prefix ``petgran_pd_``); iterative refinement on (35a) is
+distributed; prefix ``petgran_pd_``), or, for continuous stress (P2-P1),
+the sparser augmented system on (δu, δλ) (-petgran_pd_system,
+:mod:`.newton_system`); iterative refinement on (35a) is
 an option (K's conditioning grows like 1/τ at rigid points, yet the
 corrections measured 1e-14–1e-6 of δu and changed no run, notes §21).  λ is not unique
 where W = HA⁻¹Hᵀ is rank deficient; the central path picks one, u is
@@ -53,6 +55,7 @@ from petsc4py import PETSc
 from .. import options
 from ..errors import ConvergenceError, InputError
 from .cadoux import Progress, shift_mixing
+from .newton_system import AugmentedSystem, ReducedSystem
 
 PREFIX = "petgran_pd_"
 REFINEMENT = options.declare(PREFIX, "refinement", int, 0, "iterative refinement steps on (35a) per linear solve")
@@ -65,10 +68,15 @@ FORM = options.declare(PREFIX, "form", str, FORMS[0], "coulomb: problem (35) at 
                        shown_default=f"cadoux where mu >= {RIGID_FRICTION:g} and Bi = 0 at every point, else coulomb")
 INNER_GAP = options.declare(PREFIX, "inner_gap", float, 1e-14, "cadoux form: each SOCQP solved to this mean "
                             "complementarity (stress units squared) and fraction of its start's infeasibility")
+SYSTEMS = ("reduced", "augmented")
+SYSTEM = options.declare(PREFIX, "system", str, SYSTEMS[0], "the step's linear system: reduced, K = A + HᵀDH "
+                         "(velocity); augmented, [[A, −Hᵀ], [H, D⁻¹]] (velocity and stress: sparser where the "
+                         "stress is continuous, singular where it has more components than the velocity)", SYSTEMS,
+                         shown_default="augmented where the stress has fewer components than the velocity dofs and "
+                         "HᵀH more than twice A's nonzeros (P2-P1), else reduced")
 INNER_MAX_IT = 200           # interior-point iterations of one SOCQP solve
 INNER_FLOOR, INNER_WINDOW = 1e-10, 5    # a SOCQP solve that stalls below the floor ends there (_solved)
 SMALLEST_STEP = 1e-10        # a step this short means the iteration cannot go on
-MUMPS_REGROWTHS = 6          # ICNTL(14) doubled up to 6 times (20 % to 1280 %) on a short workspace
 ADVICE = ("loosen -petgran_tol; measured stalls (bench/primal_dual/limits.md, friction.md): the Coulomb form above "
           "a mu that falls as the mesh is refined (the silo: 0.57, 0.44, 0.36, 0.225 on Meshes 1-4) and at mu >= 0.9, "
           "the Cadoux form between mu 0.6 and 0.8; the other -petgran_pd_form, the P2-P1 pair (the silo's Mesh 1: "
@@ -389,96 +397,19 @@ class PrimalDualSolver:
                              f"{self.inner_gap:g}")
         self.Ht = H.transpose(PETSc.Mat())
         self.s = stress_size
-        self._augmented()
-        self.K = self.DH = self.HtDH = self.A_K = None
-        self.ksp = PETSc.KSP().create(comm=A.getComm())
-        self.ksp.setOptionsPrefix(PREFIX)
-        self.ksp.setType(PETSc.KSP.Type.PREONLY)
-        pc = self.ksp.getPC()
-        serial = A.getComm().getSize() == 1
-        # Coulomb: K not symmetric, LU by MUMPS (serial too: UMFPACK's 32-bit workspace runs out on the silo's
-        # Mesh 4, and it is 1.3-2.5x slower on Meshes 2-3, notes §20); Cadoux: K SPD, Cholesky (CHOLMOD
-        # serial, MUMPS distributed); unless the command line names a package
-        if self.form == "coulomb":
-            pc.setType(PETSc.PC.Type.LU)
-            pc.setFactorSolverType("mumps")
-        else:
-            pc.setType(PETSc.PC.Type.CHOLESKY)
-            pc.setFactorSolverType("cholmod" if serial else "mumps")
-        self.ksp.setFromOptions()
-        self.factorisations = 0
+        system = options.read(SYSTEM, default=self._default_system())
+        # K is SPD in the Cadoux form (Cholesky), not in the Coulomb form (LU)
+        self.system = (AugmentedSystem(A, H, self.Ht, law.n, stress_size, PREFIX) if system == "augmented" else
+                       ReducedSystem(A, H, self.Ht, law.n, stress_size, PREFIX, cholesky=self.form == "cadoux"))
 
-    def _augmented(self):
-        """H̃ = [H; I] and the CSR pattern of D̃ = diag(D, 0) (D: one s × s block per owned point): H̃ᵀD̃H̃ =
-        HᵀDH with a structural diagonal, so that its pattern holds A's (whose Dirichlet rows are identity
-        rows, where H's columns are empty) and K = A + HᵀDH is a copy and an axpy of value arrays (PETSc
-        adds a subset pattern row by row: 7 % of the silo's Mesh 4 solve)."""
-        n, s = self.law.n, self.s
-        rows, cols, values = self.H.getValuesCSR()
-        first, last = self.A.getOwnershipRange()
-        own = last - first
-        (stress_local, stress), velocity = self.H.getSizes()
-        self.Hx = PETSc.Mat().createAIJWithArrays(
-            size=((stress_local + own, stress + self.A.getSize()[0]), velocity),
-            csr=(np.concatenate([rows, rows[-1] + np.arange(1, own + 1)]).astype(PETSc.IntType),
-                 np.concatenate([cols, np.arange(first, last)]).astype(PETSc.IntType),
-                 np.concatenate([values, np.ones(own)])), comm=self.A.getComm())
-        self.Hxt = self.Hx.transpose(PETSc.Mat())
-        start = self.Hx.getOwnershipRange()[0]
-        self.indptr = np.concatenate([np.arange(0, n * s * s + 1, s), n * s * s + np.arange(1, own + 1)]
-                                     ).astype(PETSc.IntType)
-        self.indices = np.concatenate([(start + (np.arange(n * s) // s * s)[:, None] + np.arange(s)).ravel(),
-                                       start + n * s + np.arange(own)]).astype(PETSc.IntType)
-        self.padding = np.zeros(own)
-
-    def _factor(self, D):
-        """K = A + Hᵀ D H (D: (n, s, s) blocks) and its factorisation; after
-        the first call the products and K keep their patterns."""
-        structure = PETSc.Mat.Structure
-        size = self.Hx.getSizes()[0]
-        Dm = PETSc.Mat().createAIJWithArrays(size=(size, size), comm=self.A.getComm(),
-                                             csr=(self.indptr, self.indices, np.concatenate([D.ravel(),
-                                                                                             self.padding])))
-        if self.K is None:
-            self.DH = Dm.matMult(self.Hx)
-            self.HtDH = self.Hxt.matMult(self.DH)
-            self.K = self.HtDH.copy()
-            self.K.axpy(1.0, self.A, structure=structure.DIFFERENT_NONZERO_PATTERN)
-            self.A_K = self.K.duplicate()                  # A in K's pattern
-            self.A_K.axpy(1.0, self.A, structure=structure.SUBSET_NONZERO_PATTERN)
-            nonzeros = [M.getInfo(PETSc.Mat.InfoType.GLOBAL_SUM)["nz_used"] for M in (self.K, self.HtDH)]
-            self.product_structure = (structure.SAME_NONZERO_PATTERN if nonzeros[0] == nonzeros[1]
-                                      else structure.SUBSET_NONZERO_PATTERN)
-        else:
-            Dm.matMult(self.Hx, result=self.DH)
-            self.Hxt.matMult(self.DH, result=self.HtDH)
-            self.A_K.copy(self.K, structure=structure.SAME_NONZERO_PATTERN)
-            self.K.axpy(1.0, self.HtDH, structure=self.product_structure)
-        Dm.destroy()
-        self.ksp.setOperators(self.K)
-        self.ksp.setUp()
-        self._grow_mumps_workspace()
-        self.factorisations += 1
-
-    def _grow_mumps_workspace(self):
-        """MUMPS's INFOG(1) = -8 or -9 (its workspace estimate too small: the
-        delayed pivots of a nearly singular K late in a run, notes §20): the
-        factorisation again, analysis included (PETSc's MUMPS skips a
-        numerical factorisation after a failed one), with ICNTL(14), the
-        workspace's relaxation in percent, doubled, as MUMPS's guide advises."""
-        pc = self.ksp.getPC()
-        if pc.getFactorSolverType() != "mumps":
-            return
-        for _ in range(MUMPS_REGROWTHS):
-            factor = pc.getFactorMatrix()
-            if factor.getMumpsInfog(1) not in (-8, -9):
-                return
-            relaxation = 2 * max(factor.getMumpsIcntl(14), 1)
-            self.ksp.reset()
-            self.ksp.setOperators(self.K)
-            pc.setFactorSetUpSolverType()
-            pc.getFactorMatrix().setMumpsIcntl(14, relaxation)
-            self.ksp.setUp()
+    def _default_system(self):
+        """augmented where the stress has fewer components than the velocity
+        dofs and HᵀH more than twice A's nonzeros (P2-P1), else reduced."""
+        product = self.Ht.matMult(self.H)
+        nonzeros = [M.getInfo(PETSc.Mat.InfoType.GLOBAL_SUM)["nz_used"] for M in (product, self.A)]
+        product.destroy()
+        sparse_stress = self.H.getSize()[0] < self.A.getSize()[0]
+        return "augmented" if sparse_stress and nonzeros[0] > 2 * nonzeros[1] else "reduced"
 
     def _allmin(self, values):
         return self.comm.allreduce(float(np.min(values, initial=np.inf)), op=MPI.MIN)
@@ -489,7 +420,7 @@ class PrimalDualSolver:
         as Vecs; raises ConvergenceError."""
         if self.form == "coulomb":
             progress = Progress("primal-dual interior point", self.test)
-            factorisations = self.factorisations
+            factorisations = self.system.factorisations
             points = (CohesivePoints if self.cohesive else CoulombPoints)(self.law.xi, self.law.mu, self.law.bi)
             start = self._free_velocity(l)
             try:
@@ -499,7 +430,7 @@ class PrimalDualSolver:
         else:
             progress, factorisations, (u, lam, gamma) = self._cadoux(l, k)
         stats = progress.stats
-        stats.inner_iterations = self.factorisations - factorisations      # this solve's
+        stats.inner_iterations = self.system.factorisations - factorisations      # this solve's
         if not stats.converged:
             for vec in (u, lam, gamma):
                 vec.destroy()
@@ -511,7 +442,7 @@ class PrimalDualSolver:
         -petgran_anderson_depth), (u, λ) ← the SOCQP's solution at s."""
         law = self.law
         progress = Progress("interior-point Cadoux loop", self.test)
-        factorisations = self.factorisations
+        factorisations = self.system.factorisations
         mixing = shift_mixing(self.comm)()
         shift = np.zeros(law.n)
         u = lam = gamma = None
@@ -532,12 +463,10 @@ class PrimalDualSolver:
         return progress, factorisations, (u, lam, gamma)
 
     def _free_velocity(self, l):
-        """u = A⁻¹l (K at D = 0), where every interior point starts (each
-        SOCQP of a Cadoux-form solve: one factorisation for them all)."""
-        self._factor(np.zeros((self.law.n, self.s, self.s)))
+        """u = A⁻¹l, where every interior point starts (each SOCQP of a
+        Cadoux-form solve: one factorisation for them all)."""
         u = self.A.createVecs()[0]
-        self.ksp.solve(l, u)
-        self._check_solve()
+        self.system.free_velocity(l, u)
         return u
 
     def _interior_point(self, l, k, points, progress, start):
@@ -607,7 +536,7 @@ class PrimalDualSolver:
                     unit = zero.copy()
                     unit[:, j] = 1.0
                     D[:, :, j] = -pointwise(none, cones, unit)[0]
-                self._factor(D)
+                self.system.factor(D)
 
                 def newton_step(p_a, p_y):
                     P_a = p_a + r_a + theta * r_b
@@ -616,11 +545,7 @@ class PrimalDualSolver:
                     du = u.duplicate()
                     rhs = r1.copy()
                     rhs.scale(-1.0)
-                    work_q.array[:] = c.ravel()
-                    self.Ht.mult(work_q, work_u)
-                    work_u.axpy(1.0, rhs)
-                    self.ksp.solve(work_u, du)
-                    self._check_solve()
+                    self.system.solve(rhs, c, du)
                     correction, defect = du.duplicate(), du.duplicate()
                     for _ in range(self.refinement):      # on (35a): the pointwise equations are exact
                         dg = mult_H(du)
@@ -630,7 +555,7 @@ class PrimalDualSolver:
                         self.Ht.mult(work_q, defect)
                         defect.aypx(-1.0, work_u)          # Aδu − Hᵀδλ
                         defect.aypx(-1.0, rhs)             # rhs − (Aδu − Hᵀδλ)
-                        self.ksp.solve(defect, correction)
+                        self.system.solve(defect, None, correction)
                         du.axpy(1.0, correction)
                     for vec in (correction, defect, rhs):
                         vec.destroy()
@@ -694,16 +619,7 @@ class PrimalDualSolver:
         return (max(tau, infeasible) <= INNER_FLOOR and len(taus) > INNER_WINDOW
                 and tau > 0.5 * taus[-1 - INNER_WINDOW])
 
-    def _check_solve(self):
-        reason = self.ksp.getConvergedReason()
-        if reason < 0:
-            pc = self.ksp.getPC()
-            package = (f" (MUMPS INFOG(1) = {pc.getFactorMatrix().getMumpsInfog(1)})"
-                       if pc.getFactorSolverType() == "mumps" else "")
-            raise ConvergenceError(f"primal-dual linear solve (-{PREFIX}) failed: "
-                                   f"{options.reason_name(PETSc.KSP.ConvergedReason, reason)}{package}")
-
     def destroy(self):
-        for obj in (self.ksp, self.K, self.DH, self.HtDH, self.A_K, self.Hx, self.Hxt, self.Ht):
+        for obj in (self.system, self.Ht):
             if obj is not None:
                 obj.destroy()
