@@ -58,7 +58,8 @@ from .cadoux import Progress, shift_mixing
 from .newton_system import AugmentedSystem, ReducedSystem
 
 PREFIX = "petgran_pd_"
-REFINEMENT = options.declare(PREFIX, "refinement", int, 0, "iterative refinement steps on (35a) per linear solve")
+REFINEMENT = options.declare(PREFIX, "refinement", int, 0, "iterative refinement steps on (35a) per linear solve",
+                             shown_default="0 (1 with the augmented -petgran_pd_system)")
 BOUNDARY_FRACTION = options.declare(PREFIX, "boundary_fraction", float, 0.99, "fraction of the step to the "
                                     "cone boundary taken, in (0, 1)")
 FORMS = ("coulomb", "cadoux")
@@ -388,16 +389,18 @@ class PrimalDualSolver:
             raise InputError("-petgran_pd_form cadoux needs mu > 0 at every point (the shift's cone "
                              "K_1/mu); mu = 0 (Bingham) converges with -petgran_pd_form coulomb")
         self.cohesive = _everywhere(law, (law.mu > 0) & (law.bi > 0))
-        self.refinement = options.read(REFINEMENT)
+        self.Ht = H.transpose(PETSc.Mat())
+        self.s = stress_size
+        system = options.read(SYSTEM, default=self._default_system())
+        # the augmented system's LU pivots across the scales of D⁻¹ (τ to 1/τ): one refinement step brings its
+        # iterates back to the reduced system's (notes §25)
+        self.refinement = options.read(REFINEMENT, default=1 if system == "augmented" else 0)
         self.fraction = options.read(BOUNDARY_FRACTION)
         self.inner_gap = options.read(INNER_GAP)
         if self.refinement < 0 or not 0.0 < self.fraction < 1.0 or not self.inner_gap > 0:
             raise InputError(f"need -{PREFIX}refinement >= 0, -{PREFIX}boundary_fraction in (0, 1) and "
                              f"-{PREFIX}inner_gap > 0, got {self.refinement}, {self.fraction:g} and "
                              f"{self.inner_gap:g}")
-        self.Ht = H.transpose(PETSc.Mat())
-        self.s = stress_size
-        system = options.read(SYSTEM, default=self._default_system())
         # K is SPD in the Cadoux form (Cholesky), not in the Coulomb form (LU)
         self.system = (AugmentedSystem(A, H, self.Ht, law.n, stress_size, PREFIX) if system == "augmented" else
                        ReducedSystem(A, H, self.Ht, law.n, stress_size, PREFIX, cholesky=self.form == "cadoux"))
