@@ -112,7 +112,8 @@ def main(argv=None):
         signal.signal(signal.SIGPIPE, signal.SIG_IGN)    # Python's disposition, which PETSc's took: EPIPE
         _print("\n".join(options.listing()) + "\nthe velocity solve takes any KSP/PC option under -petgran_A_, "
                "the inner solver any TAO option under -petgran_inner_tao_, "
-               "the primal-dual interior point's LU any KSP/PC option under -petgran_pd_")
+               "the primal-dual interior point's LU any KSP/PC option under -petgran_pd_ (the start's Cholesky "
+               "of A with the augmented system under -petgran_pd_start_)")
         return 0
     _watch_for_stops()
     try:

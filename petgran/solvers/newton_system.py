@@ -85,6 +85,7 @@ class ReducedSystem:
         self.ksp = _ksp(A.getComm(), prefix, cholesky)
         self.factorisations = 0
         self._padded()
+        self.rhs, self.q = A.createVecs()[0], H.createVecs()[1]
 
     def _padded(self):
         """H̃ = [H; I] and the CSR pattern of D̃ = diag(D, 0): H̃ᵀD̃H̃ = HᵀDH
@@ -140,14 +141,11 @@ class ReducedSystem:
     def solve(self, r, c, du):
         """du ← δu of the step for the right-hand side r (a velocity Vec) and
         c ((n, s) array, or None for 0)."""
-        rhs = r.copy()
+        r.copy(self.rhs)
         if c is not None:
-            q = self.H.createVecs()[1]
-            q.array[:] = c.ravel()
-            self.Ht.multAdd(q, rhs, rhs)
-            q.destroy()
-        _solve(self.ksp, rhs, du, self.prefix)
-        rhs.destroy()
+            self.q.array[:] = c.ravel()
+            self.Ht.multAdd(self.q, self.rhs, self.rhs)
+        _solve(self.ksp, self.rhs, du, self.prefix)
 
     def free_velocity(self, l, u):
         """u ← A⁻¹l (K at D = 0)."""
@@ -155,7 +153,7 @@ class ReducedSystem:
         _solve(self.ksp, l, u, self.prefix)
 
     def destroy(self):
-        for obj in (self.ksp, self.K, self.DH, self.HtDH, self.A_K, self.Hx, self.Hxt):
+        for obj in (self.ksp, self.K, self.DH, self.HtDH, self.A_K, self.Hx, self.Hxt, self.rhs, self.q):
             if obj is not None:
                 obj.destroy()
 
