@@ -169,6 +169,14 @@ def test_the_augmented_step_is_the_reduced_one(petsc_options):
             system.factor(D)
             system.solve(r, c, out)
         assert relative_difference(du.array, du_reduced.array) < 1e-9
+    # a block singular in floating point (a cone pair at its boundary: rank one) is inverted after a shift of
+    # 1e-14 of its size, and the step is still the reduced one
+    D[0] = 0.0
+    D[0, 0, 0] = 1e3
+    for system, out in ((solver.system, du), (reduced, du_reduced)):
+        system.factor(D)
+        system.solve(r, c, out)
+    assert relative_difference(du.array, du_reduced.array) < 1e-6
     reduced.destroy()
     problem.destroy()
 

@@ -24,9 +24,14 @@ from .. import options
 from ..errors import ConvergenceError
 
 MUMPS_REGROWTHS = 6          # ICNTL(14) doubled up to 6 times (20 % to 1280 %) on a short workspace
+BLOCK_SHIFT = 1e-14          # relative, on a block of D singular in floating point (AugmentedSystem.factor)
 
 
 def _ksp(comm, prefix, cholesky):
+    """A direct solve: LU by MUMPS, serial too (UMFPACK's 32-bit workspace
+    runs out on the silo's Mesh 4 and it is 1.3-2.5x slower on Meshes 2-3,
+    notes §20), or Cholesky (CHOLMOD serial, MUMPS distributed); the
+    command line may name another package."""
     ksp = PETSc.KSP().create(comm=comm)
     ksp.setOptionsPrefix(prefix)
     ksp.setType(PETSc.KSP.Type.PREONLY)
@@ -215,8 +220,16 @@ class AugmentedSystem:
         try:
             self.D_inv = np.linalg.inv(D)
         except np.linalg.LinAlgError:
-            raise ConvergenceError("primal-dual augmented system: a point's block D is singular; "
-                                   "-petgran_pd_system reduced solves without it") from None
+            # a block singular in floating point (a cone pair at its boundary: W² of rank one): that block
+            # shifted by 1e-14 of its size, known to its rounding only; the refinement on (35a) corrects it
+            singular = np.linalg.det(D) == 0.0
+            shifted = D.copy()
+            shifted[singular] += BLOCK_SHIFT * np.abs(D[singular]).max(axis=(1, 2))[:, None, None] * np.eye(self.s)
+            try:
+                self.D_inv = np.linalg.inv(shifted)
+            except np.linalg.LinAlgError:
+                raise ConvergenceError("primal-dual augmented system: a point's block D is zero; "
+                                       "-petgran_pd_system reduced solves without it") from None
         self.M.setValuesCSR(self.d_indptr, self.d_columns, self.D_inv.ravel())
         self.M.assemble()
         _set_up(self.ksp, self.M)
