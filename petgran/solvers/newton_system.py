@@ -9,7 +9,7 @@ block per point, from the point law's linearisation).
 - **augmented**: [[A, −Hᵀ], [H, D⁻¹]] (δu, δλ) = (r, D⁻¹c), the D rows
   multiplied by D⁻¹.  It keeps H's sparsity, where continuous stress (P2-P1:
   a vertex's stress couples its patch) makes HᵀDH far denser than A (silo
-  Mesh 2, μ 0.5: 9 s against 511 s, notes §25); it is singular in the limit
+  Mesh 2, μ 0.5: 11 s against 511 s, notes §25); it is singular in the limit
   where W is rank deficient (P2-P1d), hence not the default there.
 
 Both factor by MUMPS's LU (prefix ``petgran_pd_``) but the reduced Cholesky
