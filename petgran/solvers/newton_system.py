@@ -244,6 +244,7 @@ class AugmentedSystem:
         du.array[:] = self.x.array[:self.own_v]
 
     def free_velocity(self, l, u):
+        """u ← A⁻¹l by A's Cholesky, factored at the first call."""
         if self.start_ksp is None:
             self.start_ksp = _ksp(self.A.getComm(), self.prefix + "start_", cholesky=True)
             _set_up(self.start_ksp, self.A)
