@@ -160,7 +160,8 @@ def test_the_augmented_step_is_the_reduced_one(petsc_options):
     reduced = ReducedSystem(problem.A, problem.H, solver.Ht, solver.law.n, solver.s, "test_pd_", cholesky=False)
     n, s = solver.law.n, solver.s
     rng = np.random.default_rng(4)
-    r, du, du_reduced = problem.A.createVecs() + (problem.A.createVecs()[0],)
+    r, du = problem.A.createVecs()
+    du_reduced = du.duplicate()
     for _ in range(2):
         D = np.eye(s) * rng.uniform(0.5, 2.0, (n, 1, 1)) + 0.1 * rng.normal(size=(n, s, s))
         c = rng.normal(size=(n, s))
@@ -176,7 +177,7 @@ def test_the_augmented_step_is_the_reduced_one(petsc_options):
     for system, out in ((solver.system, du), (reduced, du_reduced)):
         system.factor(D)
         system.solve(r, c, out)
-    assert relative_difference(du.array, du_reduced.array) < 1e-6
+    assert relative_difference(du.array, du_reduced.array) < 1e-9
     reduced.destroy()
     problem.destroy()
 
