@@ -182,8 +182,9 @@ def _run(case, out):
             before = stats.get("handed_over")
             handed = ""
             if before:
-                why = "spent -petgran_auto_products" if before["budget_spent"] else "stopped"
-                handed = (f" after the first-order solver {why} at {before['residual']:.2e} "
+                from .problems.creeping import how_it_stopped
+                handed = (f" after the first-order solver {how_it_stopped(before['budget_spent'])} at "
+                          f"{before['residual']:.2e} "
                           f"({before['fixed_point_iterations']} fixed-point iterations, "
                           f"{before['delassus_products']} Delassus products)")
             if "primal_dual_failure" in stats:

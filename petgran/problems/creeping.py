@@ -44,6 +44,11 @@ HANDOVER = options.declare("petgran_", "auto_products", int, 2000, "auto: Delass
                            "resumes from where it stopped")
 
 
+def how_it_stopped(budget_spent):
+    """auto's first-order attempt, in the words of the hand-over's messages."""
+    return "spent -petgran_auto_products" if budget_spent else "stopped"
+
+
 @dataclass
 class CreepingSolution:
     disc: assembly.Discretisation
@@ -283,9 +288,8 @@ class CreepingProblem:
                  "fixed_point_iterations": attempt.iterations, "budget_spent": attempt.spent,
                  "delassus_products": self._counts()[0] - products,
                  "ksp_iterations": self._counts()[1] - ksp_before, "seconds": time.perf_counter() - start}
-        stopped = (f"the first-order solver {'spent -petgran_auto_products' if attempt.spent else 'stopped'} at "
-                   f"{self.test.kind} residual {attempt.residual:.3e} after {attempt.iterations} fixed-point "
-                   f"iterations")
+        stopped = (f"the first-order solver {how_it_stopped(attempt.spent)} at {self.test.kind} residual "
+                   f"{attempt.residual:.3e} after {attempt.iterations} fixed-point iterations")
         if self.primal_dual is None:
             self.primal_dual = PrimalDualSolver(self.A, self.H, self.law, self.test, self.disc.stress_size)
         try:
@@ -319,7 +323,8 @@ class CreepingProblem:
             try:
                 stats, gamma = self.cadoux.solve(w, lam, budget)
             except ConvergenceError as error:
-                error.stress = numbering.local_values(lam, "stress")
+                if budget is not None:            # auto resumes from it where the budget was spent
+                    error.stress = numbering.local_values(lam, "stress")
                 raise
             rhs = l_p.duplicate()
             self.H.multTranspose(lam, rhs)

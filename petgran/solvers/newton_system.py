@@ -27,6 +27,11 @@ MUMPS_REGROWTHS = 6          # ICNTL(14) doubled up to 6 times (20 % to 1280 %) 
 BLOCK_SHIFT = 1e-14          # relative, on a block of D singular in floating point (AugmentedSystem.factor)
 
 
+def nonzeros(M):
+    """M's stored entries, over every rank."""
+    return M.getInfo(PETSc.Mat.InfoType.GLOBAL_SUM)["nz_used"]
+
+
 def _ksp(comm, prefix, cholesky):
     """A direct solve: LU by MUMPS, serial too (UMFPACK's 32-bit workspace
     runs out on the silo's Mesh 4 and it is 1.3-2.5x slower on Meshes 2-3,
@@ -131,8 +136,7 @@ class ReducedSystem:
             self.K.axpy(1.0, self.A, structure=structure.DIFFERENT_NONZERO_PATTERN)
             self.A_K = self.K.duplicate()                  # A in K's pattern
             self.A_K.axpy(1.0, self.A, structure=structure.SUBSET_NONZERO_PATTERN)
-            nonzeros = [M.getInfo(PETSc.Mat.InfoType.GLOBAL_SUM)["nz_used"] for M in (self.K, self.HtDH)]
-            self.product_structure = (structure.SAME_NONZERO_PATTERN if nonzeros[0] == nonzeros[1]
+            self.product_structure = (structure.SAME_NONZERO_PATTERN if nonzeros(self.K) == nonzeros(self.HtDH)
                                       else structure.SUBSET_NONZERO_PATTERN)
         else:
             Dm.matMult(self.Hx, result=self.DH)

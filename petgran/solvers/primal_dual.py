@@ -55,7 +55,7 @@ from petsc4py import PETSc
 from .. import options
 from ..errors import ConvergenceError, InputError
 from .cadoux import Progress, shift_mixing
-from .newton_system import AugmentedSystem, ReducedSystem
+from .newton_system import AugmentedSystem, ReducedSystem, nonzeros
 
 PREFIX = "petgran_pd_"
 REFINEMENT = options.declare(PREFIX, "refinement", int, 0, "iterative refinement steps on (35a) per linear solve",
@@ -409,10 +409,10 @@ class PrimalDualSolver:
         """augmented where the stress has fewer components than the velocity
         dofs and HᵀH more than twice A's nonzeros (P2-P1), else reduced."""
         product = self.Ht.matMult(self.H)
-        nonzeros = [M.getInfo(PETSc.Mat.InfoType.GLOBAL_SUM)["nz_used"] for M in (product, self.A)]
+        dense = nonzeros(product) > 2 * nonzeros(self.A)
         product.destroy()
         sparse_stress = self.H.getSize()[0] < self.A.getSize()[0]
-        return "augmented" if sparse_stress and nonzeros[0] > 2 * nonzeros[1] else "reduced"
+        return "augmented" if sparse_stress and dense else "reduced"
 
     def _allmin(self, values):
         return self.comm.allreduce(float(np.min(values, initial=np.inf)), op=MPI.MIN)
