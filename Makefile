@@ -9,7 +9,7 @@ DEBIAN_PACKAGES := python3-petsc4py python3-mpi4py python3-h5py python3-h5py-mpi
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 OUT ?= out
 
-.PHONY: setup test test-serial test-mpi case-poiseuille case-silo case-silo-contrast case-silo-fields case-bagnold case-cylinder bench-inertial convergence bench-table2 bench-fig15 bench-tight bench-robustness bench-linear bench-primal-dual bench-parallel clean
+.PHONY: setup test test-serial test-mpi case-poiseuille case-silo case-silo-contrast case-silo-fields case-bagnold case-cylinder bench-inertial convergence bench-table2 bench-fig15 bench-tight bench-tight-mu01 bench-robustness bench-linear bench-primal-dual bench-parallel clean
 
 setup: $(VENV)/.installed
 
@@ -106,6 +106,19 @@ bench-tight: setup
 	  --ref-solver primal_dual --ref-tol 5e-7 --ranks 0
 	$(PY) scripts/table2.py --out bench/tight --meshes 2 --solvers $(TIGHT) --tol 1e-8 --sweep 1e-2 1e-3 1e-4 1e-6 \
 	  --sweep-solvers $(TIGHT) --ref-solver primal_dual --ref-tol 1.5e-4 --ranks 0 --append
+
+# Table 2's work-precision where the Coulomb form converges on every mesh (issue 17): mu = 0.1, below
+# Mesh 4's limit 0.225 (bench/primal_dual/limits.md), FB 1e-2 to 1e-6 on Meshes 1-4 (about 30 minutes);
+# the velocity reference the Coulomb form at FB 2e-7; the Cadoux form on Meshes 1-3 only, the first-order
+# path to FB 1e-4 (1e-3 on Mesh 4, where each decade below costs minutes)
+TIGHT_MU := --set rheology.mu=0.1 --tol 1e-2 --ref-solver primal_dual --ref-tol 2e-7 --ranks 0 --sweep 1e-3 1e-4 1e-6
+bench-tight-mu01: setup
+	$(PY) scripts/table2.py --out bench/tight_mu01 $(TIGHT_MU) --meshes 1 2 3 --solvers $(TIGHT) \
+	  --sweep-solvers "primal-dual, Coulomb form" "primal-dual, Cadoux form (30 iterations at most)" \
+	  --default-tols 1e-3 1e-4
+	$(PY) scripts/table2.py --out bench/tight_mu01 $(TIGHT_MU) --meshes 4 \
+	  --solvers "default (folded admm)" "primal-dual, Coulomb form" --sweep-solvers "primal-dual, Coulomb form" \
+	  --default-tols 1e-3 --append
 
 # Delassus products over families of nearby silo meshes, tolerances and inner factors: the default
 # (about 10 min), and the Cadoux loop alone (the previous default, about 30 min)

@@ -14,7 +14,7 @@ import sys
 import threading
 import time
 
-from .errors import ConvergenceError, InputError
+from .errors import ConvergenceError, InputError, petsc_message
 
 USAGE = """usage: petgran run CASE.toml [--set table.key=value ...] [--out DIR] [--quiet] [--restart]
                    [PETSc options]
@@ -157,7 +157,7 @@ def _failure(run):
         _say("not converged", err)
         return 3
     except PETSc.Error as err:
-        _say("PETSc error", _petsc_message(err))
+        _say("PETSc error", petsc_message(err))
         return 4
 
 
@@ -240,13 +240,6 @@ def _never_used(words):
         return ""
     shown = ", ".join(f"-{name}" + (f" (did you mean -{close}?)" if close else "") for name, close in left)
     return f"not read by this run (misspelt, or not used by the chosen solver): {shown}"
-
-
-def _petsc_message(err):
-    """PETSc's own last message line and the error code, on one line."""
-    lines = [line.split("]", 1)[-1].strip() for line in str(err).splitlines() if line.strip()]
-    code = lines[0] if lines else "unknown error"
-    return f"{lines[-1]} ({code})" if len(lines) > 1 else code
 
 
 if __name__ == "__main__":

@@ -2,7 +2,7 @@
 Fischer–Burmeister tolerance per mesh and solver, beside the paper's figures.
 
     python scripts/table2.py --out bench [--quick] [--tol 1e-2] [--ref-tol 1e-4] [--meshes 1 2] [--append]
-                             [--default-tols 5e-3]
+                             [--default-tols 5e-3] [--set rheology.mu=0.1 ...]
 
 Writes OUT/table2.md, OUT/table2.json, OUT/fig15.png (FB residual against
 wall time) and OUT/work_precision.png (velocity error against wall time,
@@ -13,6 +13,8 @@ each solver at the tolerances --sweep).  Velocity errors are against the
 meshes whose reference takes longer than the table); every solver
 runs in the same process, one after the other, on the same machine; the
 default solver also runs under ``mpiexec -n 2`` for the parallel speed-up.
+``--set`` changes the case as ``petgran run --set`` does (the paper's
+columns then stay empty unless the rheology is still Table 2's).
 """
 import argparse
 import json
@@ -37,7 +39,9 @@ from petgran.errors import ConvergenceError  # noqa: E402
 from petgran.solvers.cadoux import labelled  # noqa: E402
 from petgran.io.output import machine  # noqa: E402
 
+CASE = "cases/silo_creeping.toml"
 MESHES = (670, 2703, 10403, 41509)
+TABLE2_RHEOLOGY = {"mu": 0.5, "bi": 0.0, "re": 1.0}    # the paper's Table 2: its columns only for this
 PAPER = {"mosek": (71, 116, 564, 6281), "mosek_its": (100, 29, 23, 17),
          "spg": (13, 69, 144, 1098), "spg_its": (88, 79, 33, 47)}
 DEFAULT = "default (folded admm)"
@@ -112,6 +116,8 @@ def main():
     parser.add_argument("--default-tols", type=float, nargs="*", default=[],
                         help="extra tolerances for the default solver alone")
     parser.add_argument("--ranks", type=int, default=2, help="MPI ranks of the parallel run (0: none)")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="a case setting, as petgran run --set (repeatable), e.g. rheology.mu=0.1")
     args = parser.parse_args()
     os.makedirs(args.out, exist_ok=True)
     numbers = args.meshes or ((1, 2) if args.quick else (1, 2, 3, 4))
@@ -120,7 +126,7 @@ def main():
         with open(os.path.join(args.out, "table2.json")) as handle:
             rows = [r for r in json.load(handle)["rows"] if r["mesh"] not in numbers]
     for index, vertices in ((n - 1, MESHES[n - 1]) for n in numbers):
-        case = cases.load("cases/silo_creeping.toml", [f"mesh.vertices={vertices}"])
+        case = cases.load(CASE, [f"mesh.vertices={vertices}"] + args.set)
         common = {"petgran_residual": "fischer_burmeister", "petgran_max_it": str(args.max_it)}
         linear, disc = linear_solve_time(case)
         ref, reference = None, "none"
@@ -177,7 +183,8 @@ def reference_solution(args, mesh, case, disc, common):
     checked against the number of velocity dofs."""
     path = None
     if args.ref_cache:
-        path = os.path.join(args.ref_cache, f"reference-mesh{mesh}-{args.ref_solver}-{args.ref_tol:g}.npz")
+        settings = "".join(f"-{a}" for a in args.set)
+        path = os.path.join(args.ref_cache, f"reference-mesh{mesh}-{args.ref_solver}-{args.ref_tol:g}{settings}.npz")
         if os.path.exists(path):
             stored = np.load(path)
             if stored["velocity"].shape != (disc.basis.N,):
@@ -219,7 +226,8 @@ def parallel_row(args, vertices, serial, ref):
     out = tempfile.mkdtemp(prefix="petgran-table2-")
     env = mpiexec_env()
     command = ["mpiexec", "-n", str(args.ranks), os.path.join(os.path.dirname(sys.executable), "petgran"),
-               "run", "cases/silo_creeping.toml", "--set", f"mesh.vertices={vertices}", "--out", out,
+               "run", CASE, "--set", f"mesh.vertices={vertices}", *(w for a in args.set for w in ("--set", a)),
+               "--out", out,
                "-petgran_residual", "fischer_burmeister", "-petgran_tol", str(args.tol),
                "-petgran_max_it", str(args.max_it)]
     row = {k: serial[k] for k in ("mesh", "vertices", "velocity_dofs", "constraint_points",
@@ -257,11 +265,16 @@ def _nonsmooth_seconds(timings):
 def write(args, rows):
     info = machine()
     with open(os.path.join(args.out, "table2.json"), "w") as handle:
-        json.dump({"machine": info, "tol": args.tol, "rows": rows}, handle, indent=1,
+        json.dump({"machine": info, "tol": args.tol, "settings": args.set, "rows": rows}, handle, indent=1,
                   default=lambda value: value.item())      # numpy scalars
-    lines = ["# Table 2: creeping silo, P2-P1d, mu = 0.5, Re = 1, Bi = 0 (§6.4)", "",
+    case = cases.load(CASE, args.set)
+    rheology = case["rheology"]
+    paper_rheology = all(rheology[key] == value for key, value in TABLE2_RHEOLOGY.items())
+    lines = [f"# Table 2: creeping silo, {case['discretisation']['element']}, mu = {rheology['mu']:g}, Re = {rheology['re']:g}, "
+             f"Bi = {rheology['bi']:g} (§6.4)", "",
              f"Machine: {info['cpu']}, {info['cores']} cores ({info['node']}); one process unless "
-             "the solver says mpiexec.  Command: `make bench-table2` (bench/) or `make bench-tight` (bench/tight/), "
+             "the solver says mpiexec.  Command: `make bench-table2` (bench/), `make bench-tight` (bench/tight/) or "
+             "`make bench-tight-mu01` (bench/tight_mu01/), "
              "the Makefile's lines of `scripts/table2.py`.  "
              "Stopping test: Fischer-Burmeister residual (max over points, stress units) below the "
              "FB tol column.  Velocity error: max-norm, relative, against the reference run of the "
@@ -269,7 +282,9 @@ def write(args, rows):
              "default velocity solver (CHOLMOD Cholesky) on the same A, factorisation included.  "
              "Set-up + solve: the seconds without the assembly of A, H and the right-hand sides "
              "(set-up: their PETSc copies, the factorisation, the inner solver's set-up).  "
-             "Paper: 4-core Xeon W3520 (2009), Rheolef + MOSEK, tolerance not stated.", "",
+             + (f"Case settings: `{' '.join('--set ' + a for a in args.set)}`.  " if args.set else "")
+             + ("Paper: 4-core Xeon W3520 (2009), Rheolef + MOSEK, tolerance not stated." if paper_rheology else
+                "Paper: not at this rheology (its columns empty)."), "",
              "| mesh | vertices | velocity dofs | points | solver | FB tol | s | fixed-point its | inner its "
              "| Delassus products | FB residual | velocity error | one linear solve (s) | s / linear solve "
              "| set-up + solve / linear solve | MPI speed-up | paper SPG s (its) | paper MOSEK s (its) "
@@ -277,7 +292,8 @@ def write(args, rows):
              "|" + "---|" * 19]
     for r in rows:
         m = r["mesh"] - 1
-        paper = f"{PAPER['spg'][m]} ({PAPER['spg_its'][m]}) | {PAPER['mosek'][m]} ({PAPER['mosek_its'][m]})"
+        paper = (f"{PAPER['spg'][m]} ({PAPER['spg_its'][m]}) | {PAPER['mosek'][m]} ({PAPER['mosek_its'][m]})"
+                 if paper_rheology else " | ")
         head = (f"| {r['mesh']} | {r['vertices']} | {r['velocity_dofs']} | {r['constraint_points']} "
                 f"| {r['solver']} | {r['tol']:g} ")
         if r["status"] != "ok":

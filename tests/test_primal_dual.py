@@ -13,7 +13,7 @@ from conftest import CASES, OptionsGuard
 from petgran.errors import ConvergenceError, InputError
 from petgran.io import case as cases
 from petgran.problems.creeping import CreepingProblem, distribute_case, solve_creeping
-from petgran.solvers.newton_system import ReducedSystem
+from petgran.solvers.newton_system import NotPositiveDefinite, ReducedSystem
 from petgran.solvers.primal_dual import (INNER_WINDOW, PrimalDualSolver, ShiftedCohesivePoints, ShiftedPoints,
                                         accepts, inside_step, nesterov_todd, step_to_boundary)
 
@@ -234,6 +234,32 @@ def test_the_cadoux_form_solves_a_nearly_rigid_silo_as_clarabel_does():
     assert stats["fischer_burmeister_residual"] < 1e-8 and stats["fixed_point_iterations"] <= 6
     clarabel = solve("rheology.mu=1.0", solver="interior_point")
     assert relative_difference(ours.velocity, clarabel.velocity) < 1e-4
+
+
+def test_a_cholesky_that_meets_a_non_positive_pivot_says_so(petsc_options):
+    """The Cadoux form's K = A + HᵀDH by CHOLMOD: an indefinite D (here
+    −1e12 I) is refused as NotPositiveDefinite, CHOLMOD's reason in one line."""
+    petsc_options.set("petgran_solver", "primal_dual")
+    problem = _silo_system("mesh.vertices=300")     # (on 102 vertices CHOLMOD's simplicial LDLᵀ factors it)
+    solver = problem.primal_dual
+    n, s = solver.law.n, solver.s
+    system = ReducedSystem(problem.A, problem.H, solver.Ht, n, s, "petgran_pd_", cholesky=True)
+    system.factor(np.tile(np.eye(s), (n, 1, 1)))                      # SPD: factored
+    with pytest.raises(NotPositiveDefinite, match="Cholesky factorisation .* failed: CHOLMOD detected that the matrix is not positive definite.*81"):
+        system.factor(np.tile(-1e12 * np.eye(s), (n, 1, 1)))
+    system.destroy()
+    problem.destroy()
+
+
+def test_the_cadoux_form_at_low_friction_ends_a_socqp_at_its_floor():
+    """μ = 0.1 (1/μ² in D): each SOCQP's τ falls to ~1e-12, where K rounds to
+    indefinite and CHOLMOD stops (a 300-vertex silo: from the first SOCQP
+    on); that SOCQP ends there, below the floor, as a stalled step does, and
+    the loop converges to the Coulomb form's velocity (it raised before)."""
+    cadoux = solve("mesh.vertices=300", "rheology.mu=0.1", form="cadoux", tol=1e-3)
+    assert cadoux.statistics["converged"] and cadoux.statistics["primal_dual_form"] == "cadoux"
+    coulomb = solve("mesh.vertices=300", "rheology.mu=0.1", tol=1e-6)
+    assert relative_difference(cadoux.velocity, coulomb.velocity) < 1e-2
 
 
 def test_nearly_rigid_friction_stops_early_saying_why(petsc_options):

@@ -21,10 +21,16 @@ import scipy.sparse as sp
 from petsc4py import PETSc
 
 from .. import options
-from ..errors import ConvergenceError
+from ..errors import ConvergenceError, petsc_message
 
 MUMPS_REGROWTHS = 6          # ICNTL(14) doubled up to 6 times (20 % to 1280 %) on a short workspace
 BLOCK_SHIFT = 1e-14          # relative, on a block of D singular in floating point (AugmentedSystem.factor)
+
+
+class NotPositiveDefinite(ConvergenceError):
+    """K's Cholesky factorisation met a non-positive pivot: K = A + HᵀDH is
+    SPD in exact arithmetic (the Cadoux form), not in floating point once D
+    spans more than the working precision (τ near 1e-12, notes §26)."""
 
 
 def nonzeros(M):
@@ -93,6 +99,7 @@ class ReducedSystem:
         self.A, self.H, self.Ht, self.n, self.s, self.prefix = A, H, Ht, n, s, prefix
         self.K = self.DH = self.HtDH = self.A_K = None
         self.ksp = _ksp(A.getComm(), prefix, cholesky)
+        self.cholesky = cholesky
         self.factorisations = 0
         self._padded()
         self.rhs, self.q = A.createVecs()[0], H.createVecs()[1]
@@ -144,8 +151,16 @@ class ReducedSystem:
             self.A_K.copy(self.K, structure=structure.SAME_NONZERO_PATTERN)
             self.K.axpy(1.0, self.HtDH, structure=self.product_structure)
         Dm.destroy()
-        _set_up(self.ksp, self.K)
         self.factorisations += 1
+        try:
+            # CHOLMOD prints a warning of its own on a non-positive pivot: the error below says it once
+            with options.inserted({f"{self.prefix}mat_cholmod_print": "0"} if self.cholesky else {}):
+                _set_up(self.ksp, self.K)
+        except PETSc.Error as err:
+            if not self.cholesky or self.ksp.getPC().getFactorSolverType() != "cholmod":
+                raise
+            raise NotPositiveDefinite(f"primal-dual Cholesky factorisation (-{self.prefix}) failed: "
+                                      f"{petsc_message(err)}") from None
 
     def solve(self, r, c, du):
         """du ← δu of the step for the right-hand side r (a velocity Vec) and

@@ -55,7 +55,7 @@ from petsc4py import PETSc
 from .. import options
 from ..errors import ConvergenceError, InputError
 from .cadoux import Progress, shift_mixing
-from .newton_system import AugmentedSystem, ReducedSystem, nonzeros
+from .newton_system import AugmentedSystem, NotPositiveDefinite, ReducedSystem, nonzeros
 
 PREFIX = "petgran_pd_"
 REFINEMENT = options.declare(PREFIX, "refinement", int, 0, "iterative refinement steps on (35a) per linear solve",
@@ -539,7 +539,12 @@ class PrimalDualSolver:
                     unit = zero.copy()
                     unit[:, j] = 1.0
                     D[:, :, j] = -pointwise(none, cones, unit)[0]
-                self.system.factor(D)
+                try:
+                    self.system.factor(D)
+                except NotPositiveDefinite as err:
+                    if progress is None and max(tau, infeasible) <= INNER_FLOOR:
+                        break                   # as far as this SOCQP solve gets in floating point
+                    raise fail(f" ({err} at complementarity {tau:.1e})") from None
 
                 def newton_step(p_a, p_y):
                     P_a = p_a + r_a + theta * r_b
