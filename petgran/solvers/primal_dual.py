@@ -391,7 +391,8 @@ class PrimalDualSolver:
         self.cohesive = _everywhere(law, (law.mu > 0) & (law.bi > 0))
         self.Ht = H.transpose(PETSc.Mat())
         self.s = stress_size
-        system = options.read(SYSTEM, default=self._default_system())
+        given = PETSc.Options().hasName(SYSTEM.full)           # (the default costs one HᵀH product)
+        system = options.read(SYSTEM, default=None if given else self._default_system())
         # the augmented system's LU pivots across the scales of D⁻¹ (τ to 1/τ): one refinement step brings its
         # iterates back to the reduced system's (notes §25)
         self.refinement = options.read(REFINEMENT, default=1 if system == "augmented" else 0)
