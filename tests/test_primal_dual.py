@@ -14,8 +14,9 @@ from petgran.errors import ConvergenceError, InputError
 from petgran.io import case as cases
 from petgran.problems.creeping import CreepingProblem, distribute_case, solve_creeping
 from petgran.solvers.newton_system import NotPositiveDefinite, ReducedSystem
+from petgran.solvers.lorentz import nesterov_todd, step_to_boundary
 from petgran.solvers.primal_dual import (INNER_WINDOW, PrimalDualSolver, ShiftedCohesivePoints, ShiftedPoints,
-                                        accepts, inside_step, nesterov_todd, step_to_boundary)
+                                        accepts, inside_step)
 
 SILO = CASES / "silo_creeping.toml"
 # Mesh 1 from a cold start: 34 iterations to FB < 1e-6 on an Intel Xeon
@@ -51,9 +52,11 @@ def test_nesterov_todd_scaling_maps_both_points_to_one():
     x, z = rng.normal(size=(50, 3)), rng.normal(size=(50, 3))
     x[:, 0] = np.linalg.norm(x[:, 1:], axis=1) + rng.uniform(0.01, 2, 50)
     z[:, 0] = np.linalg.norm(z[:, 1:], axis=1) + rng.uniform(0.01, 2, 50)
-    W, W_inv, v = nesterov_todd(x, z)
+    W, W_inv, Q, v = nesterov_todd(x, z)
     assert np.allclose(np.einsum("nij,nj->ni", W_inv, x), v)
+    assert np.allclose(np.einsum("nij,nj->ni", W, z), v)
     assert np.allclose(W @ W_inv, np.eye(3))
+    assert np.allclose(Q, W @ W, rtol=1e-14, atol=0)
 
 
 def test_step_to_boundary_lands_on_the_cone_surface():
@@ -83,7 +86,7 @@ def test_a_step_that_rounds_onto_the_cone_boundary_is_shortened():
     if alpha > 0:
         moved = edge + alpha * along
         assert (moved[:, 0] > np.abs(moved[:, 1])).all()
-        assert np.isfinite(nesterov_todd(moved, moved)[2]).all()
+        assert np.isfinite(nesterov_todd(moved, moved)[3]).all()
     assert inside_step(0.7, [positive], [still], [np.array([[1.0, 0.5]])], [np.array([[0.1, 0.2]])],
                        MPI.COMM_SELF) == 0.7
     assert inside_step(1.0, [positive], [-2 * positive], [], [], MPI.COMM_SELF) == 0.25   # 1 - 2α > 0

@@ -55,6 +55,8 @@ from petsc4py import PETSc
 from .. import options
 from ..errors import ConvergenceError, InputError
 from .cadoux import Progress, shift_mixing
+from . import lorentz
+from .lorentz import det, jordan, jordan_solve, mv, nesterov_todd, nonnegative_step, step_to_boundary
 from .newton_system import AugmentedSystem, NotPositiveDefinite, ReducedSystem, nonzeros
 
 PREFIX = "petgran_pd_"
@@ -84,75 +86,6 @@ ADVICE = ("loosen -petgran_tol; measured stalls (bench/primal_dual/limits.md, fr
           "to mu 0.72), or -petgran_solver projected_gradient at a looser tolerance")
 
 
-def _mv(M, x):
-    return np.einsum("nij,nj->ni", M, x)
-
-
-def _jordan(x, y):
-    """x ∘ y = (xᵀy, x_0 y_T + y_0 x_T) per row."""
-    return np.column_stack([np.sum(x * y, axis=1), x[:, :1] * y[:, 1:] + y[:, :1] * x[:, 1:]])
-
-
-def _jordan_solve(v, r):
-    """q with v ∘ q = r per row (v ∈ int L)."""
-    det = _det(v)
-    q0 = (v[:, 0] * r[:, 0] - np.sum(v[:, 1:] * r[:, 1:], axis=1)) / det
-    return np.column_stack([q0, (r[:, 1:] - q0[:, None] * v[:, 1:]) / v[:, :1]])
-
-
-def _det(x):
-    """x_0² − ‖x_T‖², factored (no cancellation near the boundary)."""
-    norm = np.linalg.norm(x[:, 1:], axis=1)
-    return (x[:, 0] - norm) * (x[:, 0] + norm)
-
-
-def nesterov_todd(x, z):
-    """The NT scaling W of pairs x, z ∈ int L (rows): W⁻¹x = Wz = v.
-    Returns W, W⁻¹ (n, m, m) and v (CVXOPT's cone solvers, §4)."""
-    n, m = x.shape
-    det_x, det_z = _det(x), _det(z)
-    xb, zb = x / np.sqrt(det_x)[:, None], z / np.sqrt(det_z)[:, None]
-    gamma = np.sqrt((1.0 + np.sum(xb * zb, axis=1)) / 2.0)
-    w = xb.copy()
-    w[:, 0] += zb[:, 0]
-    w[:, 1:] -= zb[:, 1:]
-    w /= (2.0 * gamma)[:, None]
-    eta = (det_x / det_z) ** 0.25
-    w0, wt = w[:, 0], w[:, 1:]
-    W = np.empty((n, m, m))
-    W[:, 0, 0], W[:, 0, 1:], W[:, 1:, 0] = w0, wt, wt
-    W[:, 1:, 1:] = np.eye(m - 1) + wt[:, :, None] * wt[:, None, :] / (1.0 + w0)[:, None, None]
-    W_inv = W.copy()
-    W_inv[:, 0, 1:] *= -1.0
-    W_inv[:, 1:, 0] *= -1.0
-    W *= eta[:, None, None]
-    W_inv /= eta[:, None, None]
-    return W, W_inv, _mv(W, z)
-
-
-def step_to_boundary(x, d):
-    """Largest α with x + αd ∈ L for every row (x ∈ int L): the first
-    positive root of det(x + αd) = aα² + 2bα + c; inf if none."""
-    a = _det(d)
-    b = x[:, 0] * d[:, 0] - np.sum(x[:, 1:] * d[:, 1:], axis=1)
-    c = _det(x)
-    disc = b * b - a * c
-    root = np.sqrt(np.maximum(disc, 0.0))
-    alpha = np.full(len(x), np.inf)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        for denominator in (-b - root, -b + root):          # roots c / (−b ∓ √disc), cancellation-free
-            r = c / denominator
-            hit = (disc >= 0) & (r > 0) & np.isfinite(r)
-            alpha = np.where(hit, np.minimum(alpha, r), alpha)
-    return alpha
-
-
-def _nonnegative_step(x, d):
-    """Largest α with x + αd ≥ 0 per entry (x > 0)."""
-    with np.errstate(divide="ignore"):
-        return np.where(d < 0, -x / np.where(d < 0, d, -1.0), np.inf)
-
-
 def inside_step(alpha, scalars, scalar_steps, cones, cone_steps, comm):
     """α, halved until every iterate x + αd is strictly inside its cone as
     computed in floating point (scalars > 0; cone rows x_0 > 0 and det > 0,
@@ -161,7 +94,7 @@ def inside_step(alpha, scalars, scalar_steps, cones, cone_steps, comm):
     for _ in range(60):
         moved = [x + alpha * d for x, d in zip(cones, cone_steps)]
         inside = all(np.all(x + alpha * d > 0) for x, d in zip(scalars, scalar_steps)) and all(
-            np.all((x[:, 0] > 0) & (_det(x) > 0)) for x in moved)
+            np.all((x[:, 0] > 0) & (det(x) > 0)) for x in moved)
         if comm.allreduce(bool(inside), op=MPI.LAND):
             return alpha
         alpha *= 0.5
@@ -201,7 +134,7 @@ class CoulombPoints:
         dlam[:, 0] = P_a - theta * xi * dg[:, 0]
         xi_gt = xi[:, None] * dg[:, 1:]
         dt = (P_y[:, 0] - mu * dlam[:, 0] - np.sum(Q[:, 0, 1:] * xi_gt, axis=1)) / Q[:, 0, 0]
-        dlam[:, 1:] = P_y[:, 1:] - Q[:, 1:, 0] * dt[:, None] - _mv(Q[:, 1:, 1:], xi_gt)
+        dlam[:, 1:] = P_y[:, 1:] - Q[:, 1:, 0] * dt[:, None] - mv(Q[:, 1:, 1:], xi_gt)
         return dlam, dt
 
     def directions(self, dlam, dt, dg, r):
@@ -244,7 +177,7 @@ class ShiftedPoints:
 
     def pointwise(self, theta, Q, P_a, P_y, dg):
         """δλ = G⁻¹ (P_y − Q δz), δz the partner of δγ."""
-        return self.g_inv * (P_y - _mv(Q, self._partner(dg))), None
+        return self.g_inv * (P_y - mv(Q, self._partner(dg))), None
 
     def directions(self, dlam, dt, dg, r):
         r_a, r_b, r_y, r_z = r
@@ -277,7 +210,7 @@ class BinghamPair:
         """(δt_b, δλ_b) from (0, δλ_b) + Q (δt_b, ξδγ_T) = P_y (Bi is fixed)."""
         xi_gt = self.xi[:, None] * dg[:, 1:]
         dt = (P_y[:, 0] - np.sum(Q[:, 0, 1:] * xi_gt, axis=1)) / Q[:, 0, 0]
-        return dt, P_y[:, 1:] - Q[:, 1:, 0] * dt[:, None] - _mv(Q[:, 1:, 1:], xi_gt)
+        return dt, P_y[:, 1:] - Q[:, 1:, 0] * dt[:, None] - mv(Q[:, 1:, 1:], xi_gt)
 
     def directions(self, dt, dlam, dg, r_y, r_z):
         return (np.column_stack([np.zeros(len(dg)), dlam]) - r_y,
@@ -377,6 +310,7 @@ class PrimalDualSolver:
     def __init__(self, A, H, law, test, stress_size):
         self.A, self.H, self.law, self.test = A, H, law, test
         self.comm = law.comm
+        lorentz.compile_all()           # (or read from numba's cache) in the set-up, not in the first solve
         # nearly rigid flows (silo μ ≥ 0.9) converge in the Cadoux form, where the Coulomb form stalls
         frictional = _everywhere(law, (law.mu > 0) & (law.bi == 0))
         self.form = options.read(FORM, default="cadoux" if frictional and _everywhere(law, law.mu >= RIGID_FRICTION)
@@ -526,8 +460,7 @@ class PrimalDualSolver:
                 r1.axpy(-1.0, l)
                 r = points.definitions(lam_b, g, a, b, y, z)
                 r_a, r_b, r_y, r_z = r
-                W, W_inv, v = nesterov_todd(y, z)
-                Q = W @ W
+                W, W_inv, Q, v = nesterov_todd(y, z)
                 theta = a / b
 
                 def pointwise(P_a, P_y, dg):
@@ -549,7 +482,7 @@ class PrimalDualSolver:
 
                 def newton_step(p_a, p_y):
                     P_a = p_a + r_a + theta * r_b
-                    P_y = p_y + r_y + _mv(Q, r_z)
+                    P_y = p_y + r_y + mv(Q, r_z)
                     c, _ = pointwise(P_a, P_y, zero)
                     du = u.duplicate()
                     rhs = r1.copy()
@@ -574,19 +507,19 @@ class PrimalDualSolver:
 
                 def longest(d):
                     _, _, _, da, db, dy, dz = d
-                    return self._allmin(np.concatenate([_nonnegative_step(a, da), _nonnegative_step(b, db),
+                    return self._allmin(np.concatenate([nonnegative_step(a, da), nonnegative_step(b, db),
                                                         step_to_boundary(y, dy), step_to_boundary(z, dz)]))
 
                 # predictor (affine scaling), then Mehrotra's corrector
-                d = newton_step(-a, _mv(W, -v))
+                d = newton_step(-a, mv(W, -v))
                 a_aff = min(1.0, longest(d))
                 _, _, _, da, db, dy, dz = d
                 gap = np.sum((a + a_aff * da) * (b + a_aff * db)) + np.sum((y + a_aff * dy) * (z + a_aff * dz))
                 sigma = (self.comm.allreduce(float(gap)) / count / tau) ** 3
                 rc_a = (-a * b - da * db + sigma * tau) / b
-                rc = -_jordan(v, v) - _jordan(_mv(W_inv, dy), _mv(W, dz)) + sigma * tau * e
+                rc = -jordan(v, v) - jordan(mv(W_inv, dy), mv(W, dz)) + sigma * tau * e
                 d[0].destroy()
-                d = newton_step(rc_a, _mv(W, _jordan_solve(v, rc)))
+                d = newton_step(rc_a, mv(W, jordan_solve(v, rc)))
                 alpha = min(1.0, self.fraction * longest(d))
                 du, dlam, dt, da, db, dy, dz = d
                 alpha = inside_step(alpha, [a, b], [da, db], [y, z], [dy, dz], self.comm)
