@@ -270,8 +270,8 @@ def write(args, rows):
     case = cases.load(CASE, args.set)
     rheology = case["rheology"]
     paper_rheology = all(rheology[key] == value for key, value in TABLE2_RHEOLOGY.items())
-    lines = [f"# Table 2: creeping silo, {case['discretisation']['element']}, mu = {rheology['mu']:g}, Re = {rheology['re']:g}, "
-             f"Bi = {rheology['bi']:g} (§6.4)", "",
+    lines = [f"# Table 2: creeping silo, {case['discretisation']['element']}, mu = {rheology['mu']:g}, "
+             f"Re = {rheology['re']:g}, Bi = {rheology['bi']:g} (§6.4)", "",
              f"Machine: {info['cpu']}, {info['cores']} cores ({info['node']}); one process unless "
              "the solver says mpiexec.  Command: `make bench-table2` (bench/), `make bench-tight` (bench/tight/) or "
              "`make bench-tight-mu01` (bench/tight_mu01/), "

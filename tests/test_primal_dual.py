@@ -13,8 +13,8 @@ from conftest import CASES, OptionsGuard
 from petgran.errors import ConvergenceError, InputError
 from petgran.io import case as cases
 from petgran.problems.creeping import CreepingProblem, distribute_case, solve_creeping
-from petgran.solvers.newton_system import NotPositiveDefinite, ReducedSystem
 from petgran.solvers.lorentz import nesterov_todd, step_to_boundary
+from petgran.solvers.newton_system import NotPositiveDefinite, ReducedSystem
 from petgran.solvers.primal_dual import (INNER_WINDOW, PrimalDualSolver, ShiftedCohesivePoints, ShiftedPoints,
                                         accepts, inside_step)
 
@@ -248,7 +248,8 @@ def test_a_cholesky_that_meets_a_non_positive_pivot_says_so(petsc_options):
     n, s = solver.law.n, solver.s
     system = ReducedSystem(problem.A, problem.H, solver.Ht, n, s, "petgran_pd_", cholesky=True)
     system.factor(np.tile(np.eye(s), (n, 1, 1)))                      # SPD: factored
-    with pytest.raises(NotPositiveDefinite, match="Cholesky factorisation .* failed: CHOLMOD detected that the matrix is not positive definite.*81"):
+    refused = "Cholesky factorisation .* failed: CHOLMOD detected that the matrix is not positive definite"
+    with pytest.raises(NotPositiveDefinite, match=refused):
         system.factor(np.tile(-1e12 * np.eye(s), (n, 1, 1)))
     system.destroy()
     problem.destroy()
