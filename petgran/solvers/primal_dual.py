@@ -54,8 +54,8 @@ from petsc4py import PETSc
 
 from .. import options
 from ..errors import ConvergenceError, InputError
-from .cadoux import Progress, shift_mixing
 from . import lorentz
+from .cadoux import Progress, shift_mixing
 from .lorentz import det, jordan, jordan_solve, mv, nesterov_todd, nonnegative_step, step_to_boundary
 from .newton_system import AugmentedSystem, NotPositiveDefinite, ReducedSystem, nonzeros
 
