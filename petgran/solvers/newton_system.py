@@ -99,7 +99,6 @@ class ReducedSystem:
         self.A, self.H, self.Ht, self.n, self.s, self.prefix = A, H, Ht, n, s, prefix
         self.K = self.DH = self.HtDH = self.A_K = None
         self.ksp = _ksp(A.getComm(), prefix, cholesky)
-        self.cholesky = cholesky
         self.factorisations = 0
         self._padded()
         self.rhs, self.q = A.createVecs()[0], H.createVecs()[1]
@@ -152,12 +151,13 @@ class ReducedSystem:
             self.K.axpy(1.0, self.HtDH, structure=self.product_structure)
         Dm.destroy()
         self.factorisations += 1
+        cholmod = self.ksp.getPC().getFactorSolverType() == "cholmod"
         try:
             # CHOLMOD prints a warning of its own on a non-positive pivot: the error below says it once
-            with options.inserted({f"{self.prefix}mat_cholmod_print": "0"} if self.cholesky else {}):
+            with options.inserted({f"{self.prefix}mat_cholmod_print": "0"} if cholmod else {}):
                 _set_up(self.ksp, self.K)
         except PETSc.Error as err:
-            if not self.cholesky or self.ksp.getPC().getFactorSolverType() != "cholmod":
+            if not cholmod:
                 raise
             raise NotPositiveDefinite(f"primal-dual Cholesky factorisation (-{self.prefix}) failed: "
                                       f"{petsc_message(err)}") from None
