@@ -15,8 +15,8 @@ from petgran.io import case as cases
 from petgran.problems.creeping import CreepingProblem, distribute_case, solve_creeping
 from petgran.solvers.lorentz import nesterov_todd, step_to_boundary
 from petgran.solvers.newton_system import NotPositiveDefinite, ReducedSystem
-from petgran.solvers.primal_dual import (INNER_WINDOW, PrimalDualSolver, ShiftedCohesivePoints, ShiftedPoints,
-                                        accepts, inside_step)
+from petgran.solvers.point_laws import ShiftedCohesivePoints, ShiftedPoints
+from petgran.solvers.primal_dual import INNER_WINDOW, PrimalDualSolver, accepts, inside_step
 
 SILO = CASES / "silo_creeping.toml"
 # Mesh 1 from a cold start: 34 iterations to FB < 1e-6 on an Intel Xeon
