@@ -22,7 +22,7 @@ from .lorentz import mv
 
 
 class CoulombPoints:
-    """The law of (35) at the points as cone pairs (the module's docstring):
+    """The law of (35) at the points as cone pairs (:mod:`.primal_dual`'s docstring):
     a = λ_N ⟂ b = ξγ_N (scalars), y = Gλ + Bi e ⟂ z = (t, ξγ_T) (cones), t
     free; G = diag(μ, 1, …).  Two pairs per point; λ_N couples into the
     tangential rows, so D is not symmetric.  Bingham's law (μ = 0 < Bi):
