@@ -12,7 +12,8 @@ block per point, from the point law's linearisation).
   Mesh 2, μ 0.5: 11 s against 511 s, notes §25); it is singular in the limit
   where W is rank deficient at rigid points: P2-P1d, whose stress has more
   components than the velocity dofs, hence not the default there (P2-P1's W
-  lacks 46 of 1974 on the silo's Mesh 1 and its path converges, notes §25, §28).
+  has rank 1928 of 1974 on the silo's Mesh 1, and its path converges, notes
+  §25, §28).
 
 Both factor by MUMPS's LU (prefix ``petgran_pd_``) but the reduced Cholesky
 of the Cadoux form (K SPD: CHOLMOD serial, MUMPS distributed), unless the
