@@ -1,8 +1,8 @@
 """The law at the constraint points as complementarity pairs, for the interior point of :mod:`.primal_dual`.
 
-A point law holds its pairs' free unknowns (``pairs`` of them per point, in
-the mean complementarity's count) and gives the interior point what one
-Newton step needs, point by point:
+A point law (``pairs``: its complementarity pairs per point, which the mean
+complementarity counts) holds the pairs' free unknowns and gives the interior
+point what one Newton step needs, point by point:
 
 - ``start(g)``: the starting scalar pairs (a, b) and cone pairs (y, z) at γ = g;
 - ``definitions(λ, g, a, b, y, z)``: the residuals of the pairs' definitions
