@@ -114,7 +114,8 @@ def write(args, rows, seconds):
     lines += ["", "Beverloo fits, k in grain diameters (L = 11.2 d_p), beside the paper's (Table 1 layout):", "",
               "| | C | k | exponent | RMS relative misfit |", "|---|---|---|---|---|",
               f"| petgran, exponent 3/2 | {c:.3f} | {k:.2f} | 1.5 | {misfits[0]:.2%} |",
-              f"| petgran, free exponent | {c_n:.3f} | {k_n:.2f} | {n:.3f} | {misfits[1]:.2%} |"]
+              f"| petgran, free exponent | {c_n:.3f} | {k_n:.2f} | {n:.3f} | {misfits[1]:.2%} |" if np.isfinite(n) else
+              f"| petgran, free exponent | — | — | — | (three parameters: needs 4 outlets, {len(rows)} run) |"]
     lines += [f"| {name} | {pc:.2f} | {pk:.2f} | 1.5 | |" for name, (pc, pk) in paper.items()]
     fits = lines[-4 - len(paper):]
     plot(args, outlets, rates, (c, k), (c_n, k_n, n), rheology)
