@@ -268,6 +268,9 @@ class PrimalDualSolver:
                         break
                 elif self._solved(taus, tau, infeasible):
                     break
+                # a SOCQP solve (no progress test) below the floor goes as far as floating point takes it:
+                # a failed Cholesky or a collapsed step ends it there (see _solved)
+                at_floor = progress is None and max(tau, infeasible) <= INNER_FLOOR
                 lam_b = lam.array.reshape(n, s)
                 A.mult(u, r1)                                    # r1 = Au − Hᵀλ − l
                 self.Ht.mult(lam, work_u)
@@ -291,8 +294,8 @@ class PrimalDualSolver:
                 try:
                     self.system.factor(D)
                 except NotPositiveDefinite as err:
-                    if progress is None and max(tau, infeasible) <= INNER_FLOOR:
-                        break                   # as far as this SOCQP solve gets in floating point
+                    if at_floor:
+                        break
                     raise fail(f" ({err} at complementarity {tau:.1e})") from None
 
                 def newton_step(p_a, p_y):
@@ -340,8 +343,8 @@ class PrimalDualSolver:
                 alpha = inside_step(alpha, [a, b], [da, db], [y, z], [dy, dz], self.comm)
                 if not alpha > SMALLEST_STEP:
                     du.destroy()
-                    if progress is None and max(tau, infeasible) <= INNER_FLOOR:
-                        break                   # as far as this SOCQP solve gets (see _solved)
+                    if at_floor:
+                        break
                     raise fail(f" (step {alpha:.1e} at complementarity {tau:.1e}: the Newton direction "
                                "cannot move)")
                 u.axpy(alpha, du)
